@@ -1,0 +1,20 @@
+//! Reading and writing COLMAP's files: sparse models (text and binary), camera models with
+//! projection/unprojection, dense depth and normal maps, and workspace discovery.
+//!
+//! Usable on its own: it depends on nalgebra only. Poses are COLMAP's `cam_from_world`
+//! (X_cam = R·X_world + t); pixel coordinates follow the sparse-model convention
+//! (pixel (c, r) covers [c, c+1) × [r, r+1), centre (c + 0.5, r + 0.5)).
+
+pub mod camera;
+pub mod dense;
+pub mod error;
+pub mod model;
+pub mod pose;
+pub mod workspace;
+
+pub use camera::{Camera, CameraModel};
+pub use dense::{DenseMap, DepthMap, MapKind, NormalMap};
+pub use error::{Error, Result};
+pub use model::{Image, Point2D, Point3D, Reconstruction, TrackElement};
+pub use pose::Pose;
+pub use workspace::Workspace;

@@ -1,0 +1,1 @@
+//! Polygon rasterisation with the pixel-centre rule.

@@ -1,0 +1,1 @@
+//! The PlaneRecover network with burn (to be written).

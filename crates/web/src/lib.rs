@@ -1,0 +1,1 @@
+//! The labelling server (to be written).
