@@ -27,6 +27,28 @@ enum Command {
     Init(cmd::init::Args),
     /// Generate a synthetic street with exact ground truth, as a COLMAP workspace and project.
     Synth(cmd::synth::Args),
+    /// Serve the labelling and review UI in the browser.
+    Label(cmd::label::Args),
+    /// Fit the key frames' planes and propagate them to every frame.
+    Propagate(cmd::propagate::Args),
+    /// Export a propagated project as training data (planerecover, planercnn, labelme, coco).
+    Export(cmd::export::Args),
+    /// Write side-by-side previews and an HTML report of a propagated project.
+    Preview(cmd::preview::Args),
+    /// Write the 3-D planes and camera frusta as a PLY mesh.
+    Mesh(cmd::mesh::Args),
+    /// Log a project to a Rerun recording (cargo feature `rerun`).
+    View(cmd::view::Args),
+    /// Compare predicted plane maps and parameters with ground truth.
+    Eval(cmd::eval::Args),
+    /// Train the PlaneRecover network on an exported dataset.
+    Train(cmd::train::Args),
+    /// Predict plane maps and parameters with a trained network.
+    Predict(cmd::predict::Args),
+    /// Reproducible experiments (the dissertation's re-training).
+    Experiment(cmd::experiment::Args),
+    /// Benchmarks printing JSON lines (ransac, synth, colmap, eval, propagate).
+    Bench(cmd::bench::Args),
 }
 
 fn main() {
@@ -37,6 +59,17 @@ fn main() {
         Command::Sfm(a) => cmd::sfm::run(a),
         Command::Init(a) => cmd::init::run(a),
         Command::Synth(a) => cmd::synth::run(a),
+        Command::Label(a) => cmd::label::run(a),
+        Command::Propagate(a) => cmd::propagate::run(a),
+        Command::Export(a) => cmd::export::run(a),
+        Command::Preview(a) => cmd::preview::run(a),
+        Command::Mesh(a) => cmd::mesh::run(a),
+        Command::View(a) => cmd::view::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Predict(a) => cmd::predict::run(a),
+        Command::Experiment(a) => cmd::experiment::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

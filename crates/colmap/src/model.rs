@@ -66,9 +66,17 @@ impl Reconstruction {
         self.points3d.values().map(|p| p.track.len()).sum()
     }
     pub fn mean_track_length(&self) -> f64 {
-        if self.points3d.is_empty() { 0.0 } else { self.num_observations() as f64 / self.points3d.len() as f64 }
+        if self.points3d.is_empty() {
+            0.0
+        } else {
+            self.num_observations() as f64 / self.points3d.len() as f64
+        }
     }
     pub fn mean_reprojection_error(&self) -> f64 {
-        if self.points3d.is_empty() { 0.0 } else { self.points3d.values().map(|p| p.error).sum::<f64>() / self.points3d.len() as f64 }
+        if self.points3d.is_empty() {
+            0.0
+        } else {
+            self.points3d.values().map(|p| p.error).sum::<f64>() / self.points3d.len() as f64
+        }
     }
 }

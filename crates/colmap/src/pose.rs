@@ -46,6 +46,9 @@ impl Pose {
 
     /// `self ∘ other`: apply `other` first.
     pub fn compose(&self, other: &Pose) -> Pose {
-        Pose { rotation: self.rotation * other.rotation, translation: self.rotation * other.translation + self.translation }
+        Pose {
+            rotation: self.rotation * other.rotation,
+            translation: self.rotation * other.translation + self.translation,
+        }
     }
 }

@@ -4,8 +4,8 @@
 
 pub mod atomic;
 pub mod error;
-pub mod export;
 pub mod eval;
+pub mod export;
 pub mod fit;
 pub mod labels;
 pub mod plane;

@@ -65,7 +65,11 @@ impl Plane {
 
     /// Orientation made unique: the normal points towards the origin of its frame (d ≥ 0).
     pub fn facing_origin(&self) -> Plane {
-        if self.d < 0.0 { Plane { n: -self.n, d: -self.d } } else { *self }
+        if self.d < 0.0 {
+            Plane { n: -self.n, d: -self.d }
+        } else {
+            *self
+        }
     }
 
     pub fn to_array(&self) -> [f64; 4] {

@@ -70,6 +70,10 @@ impl Scene {
     /// The frame's camera with intrinsics scaled to a map of `width`×`height`.
     pub fn camera_for_map(&self, index: usize, width: usize, height: usize) -> Camera {
         let cam = &self.frames[index].camera;
-        if cam.width == width as u64 && cam.height == height as u64 { cam.clone() } else { cam.scaled_to(width as u64, height as u64) }
+        if cam.width == width as u64 && cam.height == height as u64 {
+            cam.clone()
+        } else {
+            cam.scaled_to(width as u64, height as u64)
+        }
     }
 }
