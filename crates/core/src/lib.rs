@@ -8,6 +8,7 @@ pub mod eval;
 pub mod export;
 pub mod fit;
 pub mod labels;
+pub mod out;
 pub mod plane;
 pub mod propagate;
 pub mod ransac;

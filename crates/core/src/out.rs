@@ -1,0 +1,1 @@
+//! The `out/` writer: a Sink that writes `out/segmentation/<stem>.png` and `out/planes/<stem>.json`.
