@@ -14,9 +14,18 @@ impl Pose {
     }
 
     /// From COLMAP's file order: qw, qx, qy, qz, tx, ty, tz (the quaternion is normalised).
+    ///
+    /// A quaternion whose norm is already 1 to rounding is kept bit for bit, so a model read,
+    /// written and read again gives identical poses.
     pub fn from_qt(q: [f64; 4], t: [f64; 3]) -> Self {
         let quat = nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]);
-        Pose { rotation: UnitQuaternion::from_quaternion(quat), translation: Vector3::new(t[0], t[1], t[2]) }
+        let n2 = quat.norm_squared();
+        let rotation = if (n2 - 1.0).abs() <= 8.0 * f64::EPSILON {
+            UnitQuaternion::new_unchecked(quat)
+        } else {
+            UnitQuaternion::from_quaternion(quat)
+        };
+        Pose { rotation, translation: Vector3::new(t[0], t[1], t[2]) }
     }
 
     /// (qw, qx, qy, qz) in COLMAP's file order.
