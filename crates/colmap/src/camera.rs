@@ -168,7 +168,7 @@ impl Camera {
     /// Camera-frame point → pixel (sparse-model convention, centre of pixel (c, r) at (c+0.5, r+0.5)).
     pub fn project(&self, x_cam: &Vector3<f64>) -> Result<Vector2<f64>> {
         let k = self.projection_intrinsics()?;
-        if !(x_cam.z >= f64::EPSILON) || !x_cam.x.is_finite() || !x_cam.y.is_finite() {
+        if x_cam.z.is_nan() || x_cam.z < f64::EPSILON || !x_cam.x.is_finite() || !x_cam.y.is_finite() {
             return Err(Error::Invalid(format!(
                 "point ({}, {}, {}) is not in front of camera {}",
                 x_cam.x, x_cam.y, x_cam.z, self.id

@@ -88,7 +88,7 @@ fn to_equidistant(p: P2) -> P2 {
 /// Equidistant → normalised; None beyond the forward hemisphere.
 fn from_equidistant(p: P2) -> Option<P2> {
     let theta = norm(p);
-    if !(theta < std::f64::consts::FRAC_PI_2) {
+    if theta.is_nan() || theta >= std::f64::consts::FRAC_PI_2 {
         return None;
     }
     if theta > f64::EPSILON {
@@ -123,7 +123,7 @@ fn fov_undistort(omega: f64, p: P2) -> Option<P2> {
     } else if r < 1e-8 {
         omega / (2.0 * (omega / 2.0).tan()) * (1.0 + r * r * w2 / 3.0)
     } else {
-        if !(r * omega.abs() < std::f64::consts::FRAC_PI_2) {
+        if (r * omega.abs()).is_nan() || r * omega.abs() >= std::f64::consts::FRAC_PI_2 {
             return None;
         }
         (r * omega).tan() / (2.0 * r * (omega / 2.0).tan())

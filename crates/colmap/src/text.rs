@@ -155,7 +155,7 @@ fn parse_image_header(f: &mut Fields<'_>) -> Result<(u32, Pose, u32, String)> {
 /// A pose from file values; the quaternion must not be (near) zero.
 pub(crate) fn checked_pose(q: [f64; 4], t: [f64; 3]) -> std::result::Result<Pose, String> {
     let n2: f64 = q.iter().map(|x| x * x).sum();
-    if !(n2 > 1e-24) || !n2.is_finite() {
+    if !n2.is_finite() || n2 <= 1e-24 {
         return Err(format!("quaternion ({}, {}, {}, {}) is not a rotation", q[0], q[1], q[2], q[3]));
     }
     Ok(Pose::from_qt(q, t))

@@ -327,3 +327,19 @@ fn scaled_intrinsics_for_smaller_dense_maps() {
     let s = half.scaled_to(50, 100);
     assert_eq!(s.params, vec![75.0, 25.0, 50.0, 0.1]);
 }
+
+#[test]
+fn pixels_beyond_the_distortion_fold_are_errors() {
+    // r(1 − 0.5 r²) peaks at 0.544 (r = 0.816): a distorted radius of 0.7 has no preimage.
+    let cam = Camera {
+        id: 4,
+        model: CameraModel::SimpleRadial,
+        width: 200,
+        height: 200,
+        params: vec![100.0, 100.0, 100.0, -0.5],
+    };
+    let e = cam.unproject(&Vector2::new(170.0, 100.0)).unwrap_err().to_string();
+    assert!(e.contains("outside the valid domain of camera 4"), "{e}");
+    let ray = cam.unproject(&Vector2::new(150.0, 100.0)).unwrap();
+    assert!((cam.project(&ray).unwrap() - Vector2::new(150.0, 100.0)).norm() < 1e-6);
+}
