@@ -1,6 +1,136 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `planeforge train`: PlaneRecover training on a PlaneRecover export (or `--bench`: throughput).
+use anyhow::{bail, Context};
+use planeforge_net::data::{Augment, Export, Split};
+use planeforge_net::device::{device, Backend};
+use planeforge_net::loss::LossConfig;
+use planeforge_net::train::{bench_train_step, train, TrainOptions};
+use planeforge_net::NetConfig;
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("planeforge train is not implemented yet")
+#[derive(clap::Args)]
+pub struct Args {
+    /// A PlaneRecover export (`train_<n>.txt`, `SS/FFFFFF.jpg`, `_depth.png`, `_label.png`, `_cam.txt`).
+    #[arg(long, value_name = "EXPORT", required_unless_present = "bench")]
+    pub data: Option<PathBuf>,
+    /// Run folder: checkpoints (model.bpk, optimizer.bpk, run.json) and metrics.csv. An existing
+    /// run there is resumed.
+    #[arg(long, value_name = "RUN", required_unless_present = "bench")]
+    pub out: Option<PathBuf>,
+    /// List file to train on instead of the export's `train_<n>.txt`.
+    #[arg(long, value_name = "FILE")]
+    pub list: Option<PathBuf>,
+    /// Total optimiser steps of the run (PlaneRecover trained 500,000).
+    #[arg(long, default_value_t = 2000)]
+    pub steps: u64,
+    #[arg(long, default_value_t = 4)]
+    pub batch: usize,
+    /// Adam learning rate (PlaneRecover: 1e-4, constant).
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Start from these weights (a run folder or a model.bpk), e.g. to fine-tune.
+    #[arg(long, value_name = "CHECKPOINT")]
+    pub init: Option<PathBuf>,
+    /// Channel width factor (1.0 = the published 12.74 M-parameter network).
+    #[arg(long, default_value_t = 1.0)]
+    pub width: f64,
+    /// flex (CPU, always available) or wgpu (GPU; binary built with `--features gpu`).
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    #[arg(long, default_value_t = 8964)]
+    pub seed: u64,
+    /// Weight of the planar/non-planar cross-entropy.
+    #[arg(long, default_value_t = 0.1)]
+    pub alpha: f64,
+    /// Leave pixels without depth out of the depth term (PlaneRecover has no such mask).
+    #[arg(long)]
+    pub mask_invalid: bool,
+    /// Turn off the random scale + crop augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+    #[arg(long, default_value_t = 500, value_name = "STEPS")]
+    pub checkpoint_every: u64,
+    /// Measure training throughput on random 192×320 inputs (batch --batch, width --width)
+    /// and print one JSON line instead of training.
+    #[arg(long)]
+    pub bench: bool,
+    /// Timed steps of `--bench` (after two warm-up steps).
+    #[arg(long, default_value_t = 5)]
+    pub bench_steps: usize,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let backend: Backend = args.backend.parse()?;
+    let dev = device(backend)?;
+    let net = NetConfig::new(args.width);
+    if !(args.width > 0.0 && args.width <= 4.0) {
+        bail!("--width must be in (0, 4]");
+    }
+    if args.bench {
+        let (h, w) = (192, 320);
+        let sps = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), &dev);
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "train_step",
+                "impl": "planeforge-burn",
+                "backend": args.backend,
+                "width_factor": args.width,
+                "params": planeforge_net::burn::module::Module::num_params(&net.init(&dev)),
+                "input": [args.batch, 3, h, w],
+                "steps": args.bench_steps,
+                "samples_per_s": sps,
+                "s_per_step": args.batch as f64 / sps,
+            })
+        );
+        return Ok(());
+    }
+    let (Some(data), Some(out)) = (args.data.as_ref(), args.out.as_ref()) else {
+        bail!("--data and --out are required");
+    };
+    let export = match &args.list {
+        Some(list) => Export::open_list(data, list),
+        None => Export::open(data, Split::Train),
+    }
+    .with_context(|| format!("checking the export {}", data.display()))?;
+    eprintln!(
+        "training on {} samples of {}×{} from {} (width {}, batch {}, {} steps)",
+        export.len(),
+        export.width,
+        export.height,
+        export.list.display(),
+        args.width,
+        args.batch,
+        args.steps
+    );
+    let opts = TrainOptions {
+        steps: args.steps,
+        batch: args.batch,
+        lr: args.lr,
+        net,
+        loss: LossConfig { alpha: args.alpha, mask_invalid: args.mask_invalid },
+        augment: (!args.no_augment).then(Augment::default),
+        seed: args.seed,
+        checkpoint_every: args.checkpoint_every,
+        init: args.init.clone(),
+        ..TrainOptions::default()
+    };
+    let bar = crate::progress::bar(args.steps, "train");
+    let summary = train(&export, &opts, out, &dev, &mut |r| {
+        bar.set_position(r.step);
+        bar.set_message(format!("loss {:.4} ({:.1} samples/s)", r.row.loss, r.row.samples_per_s));
+    })
+    .with_context(|| format!("training into {}", out.display()))?;
+    bar.finish();
+    if summary.resumed {
+        eprintln!("resumed at step {}", summary.first_step);
+    }
+    println!(
+        "trained steps {}..{} into {}: final loss {:.4}, {:.2} samples/s",
+        summary.first_step,
+        summary.last_step,
+        out.display(),
+        summary.final_loss,
+        summary.samples_per_s
+    );
+    Ok(())
 }

@@ -1,0 +1,277 @@
+//! The training loop: Adam on PlaneRecover's loss over an export, checkpoints and resume.
+//!
+//! Settings follow `train.py` (spec planerecover.md §4): Adam lr 1e-4, β1 0.99, β2 0.9999,
+//! ε 1e-8, batch 4, seed 8964, random scale + crop per batch. Sampling is a seeded permutation
+//! per epoch and every step's randomness is derived from (seed, step), so a resumed run draws
+//! exactly the batches the uninterrupted run would have drawn.
+use crate::data::{make_batch, Augment, Export};
+use crate::error::{Error, Result};
+use crate::loss::{plane_loss, LossConfig};
+use crate::model::{NetConfig, PlaneNet};
+use crate::run::{
+    load_model, load_optimizer, metrics_csv, parse_metrics, read_info, save_model, save_optimizer, write_info,
+    MetricsRow, RunInfo, METRICS_FILE, MODEL_FILE, OPTIM_FILE,
+};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::Device;
+use planeforge_core::atomic::write_atomic;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Total optimiser steps of the run (a resumed run continues up to this).
+    pub steps: u64,
+    pub batch: usize,
+    pub lr: f64,
+    pub beta_1: f32,
+    pub beta_2: f32,
+    pub epsilon: f32,
+    pub net: NetConfig,
+    pub loss: LossConfig,
+    pub augment: Option<Augment>,
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (and always at the end).
+    pub checkpoint_every: u64,
+    /// Start from these weights (a `model.bpk` or a run folder) instead of a fresh network.
+    pub init: Option<PathBuf>,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            steps: 1000,
+            batch: 4,
+            lr: 1e-4,
+            beta_1: 0.99,
+            beta_2: 0.9999,
+            epsilon: 1e-8,
+            net: NetConfig::default(),
+            loss: LossConfig::default(),
+            augment: Some(Augment::default()),
+            seed: 8964,
+            checkpoint_every: 500,
+            init: None,
+        }
+    }
+}
+
+/// Progress of one step, handed to the caller's callback.
+#[derive(Clone, Copy, Debug)]
+pub struct StepReport {
+    pub step: u64,
+    pub steps: u64,
+    pub row: MetricsRow,
+}
+
+#[derive(Clone, Debug)]
+pub struct TrainSummary {
+    pub first_step: u64,
+    pub last_step: u64,
+    pub resumed: bool,
+    pub final_loss: f64,
+    pub samples_per_s: f64,
+}
+
+pub fn adam(opts: &TrainOptions) -> ModuleOptimizer {
+    AdamConfig::new().with_beta_1(opts.beta_1).with_beta_2(opts.beta_2).with_epsilon(opts.epsilon).init()
+}
+
+/// The weights file that `--init` names: a file, or a run folder's `model.bpk`.
+pub fn init_weights_path(p: &Path) -> PathBuf {
+    if p.is_dir() {
+        p.join(MODEL_FILE)
+    } else {
+        p.to_path_buf()
+    }
+}
+
+/// Index of the sample at position `pos` of the endless, per-epoch shuffled sample order.
+fn sample_at(order_cache: &mut Option<(u64, Vec<usize>)>, n: usize, seed: u64, pos: u64) -> usize {
+    let epoch = pos / n as u64;
+    let fresh = !matches!(order_cache, Some((e, _)) if *e == epoch);
+    if fresh {
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = Pcg64::seed_from_u64(seed ^ epoch.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        order.shuffle(&mut rng);
+        *order_cache = Some((epoch, order));
+    }
+    match order_cache {
+        Some((_, order)) => order[(pos % n as u64) as usize],
+        None => 0,
+    }
+}
+
+/// Trains on `export` into `run_dir`. If `run_dir` holds a checkpoint of a compatible run it
+/// resumes from it; `on_step` sees every step (progress bars, logs).
+pub fn train(
+    export: &Export,
+    opts: &TrainOptions,
+    run_dir: &Path,
+    device: &Device,
+    on_step: &mut dyn FnMut(&StepReport),
+) -> Result<TrainSummary> {
+    if export.is_empty() {
+        return Err(Error::Invalid(format!("{}: no training samples", export.list.display())));
+    }
+    if opts.batch == 0 {
+        return Err(Error::Invalid("batch must be at least 1".into()));
+    }
+    std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
+    let train_device = device.clone().autodiff();
+
+    let mut info = RunInfo {
+        width_factor: opts.net.width,
+        height: export.height,
+        width: export.width,
+        alpha: opts.loss.alpha,
+        mask_invalid: opts.loss.mask_invalid,
+        step: 0,
+        seed: opts.seed,
+        data: Some(export.root.clone()),
+    };
+    let mut optim = adam(opts);
+    let mut rows: Vec<MetricsRow> = Vec::new();
+    let resumed = run_dir.join(crate::run::RUN_FILE).is_file() && run_dir.join(MODEL_FILE).is_file();
+    let mut model: PlaneNet = if resumed {
+        let old = read_info(run_dir)?;
+        if (old.width_factor, old.height, old.width) != (info.width_factor, info.height, info.width) {
+            return Err(Error::Invalid(format!(
+                "{}: holds a run of width {} at {}×{}; this one is width {} at {}×{} (use another --out)",
+                run_dir.display(),
+                old.width_factor,
+                old.width,
+                old.height,
+                info.width_factor,
+                info.width,
+                info.height
+            )));
+        }
+        info.step = old.step;
+        let m = load_model(&opts.net, &run_dir.join(MODEL_FILE), &train_device)?;
+        let op = run_dir.join(OPTIM_FILE);
+        if op.is_file() {
+            optim = load_optimizer(optim, &op)?;
+        }
+        let mp = run_dir.join(METRICS_FILE);
+        if mp.is_file() {
+            let text = std::fs::read_to_string(&mp).map_err(|e| Error::io(&mp, e))?;
+            rows = parse_metrics(&mp, &text)?;
+            rows.retain(|r| r.step <= info.step);
+        }
+        m
+    } else {
+        train_device.seed(opts.seed);
+        match &opts.init {
+            Some(p) => load_model(&opts.net, &init_weights_path(p), &train_device)?,
+            None => opts.net.init(&train_device),
+        }
+    };
+
+    let first_step = info.step;
+    let n = export.len();
+    let mut order = None;
+    let started = Instant::now();
+    let mut last_loss = f64::NAN;
+    let save = |model: &PlaneNet, optim: &ModuleOptimizer, info: &RunInfo, rows: &[MetricsRow]| -> Result<()> {
+        save_model(model, &run_dir.join(MODEL_FILE))?;
+        save_optimizer(optim, &run_dir.join(OPTIM_FILE))?;
+        write_atomic(&run_dir.join(METRICS_FILE), metrics_csv(rows).as_bytes())?;
+        write_info(run_dir, info)
+    };
+
+    while info.step < opts.steps {
+        let t0 = Instant::now();
+        let step = info.step;
+        let mut data = Vec::with_capacity(opts.batch);
+        for j in 0..opts.batch {
+            let idx = sample_at(&mut order, n, opts.seed, step * opts.batch as u64 + j as u64);
+            data.push(export.load(idx)?);
+        }
+        let mut rng = Pcg64::seed_from_u64(opts.seed.wrapping_add(step.wrapping_mul(0xA24B_AED4_963E_E407)));
+        let batch = make_batch(&data, export.height, export.width, opts.augment, &mut rng);
+
+        let out = model.forward(batch.image_tensor(&train_device));
+        let parts = plane_loss(&out, &batch.targets(&train_device), &opts.loss);
+        let loss: f64 = parts.total.clone().into_scalar::<f32>() as f64;
+        if !loss.is_finite() {
+            return Err(Error::Invalid(format!("loss became {loss} at step {step}; lower --lr")));
+        }
+        let grads = GradientsParams::from_grads(parts.total.backward(), &model);
+        model = optim.step(opts.lr, model, grads);
+
+        info.step += 1;
+        last_loss = loss;
+        let dt = t0.elapsed().as_secs_f64();
+        let row = MetricsRow {
+            step: info.step,
+            loss,
+            depth: parts.depth.into_scalar::<f32>() as f64,
+            planar: parts.planar.into_scalar::<f32>() as f64,
+            samples_per_s: opts.batch as f64 / dt.max(1e-9),
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        rows.push(row);
+        on_step(&StepReport { step: info.step, steps: opts.steps, row });
+        if info.step % opts.checkpoint_every.max(1) == 0 || info.step == opts.steps {
+            save(&model, &optim, &info, &rows)?;
+        }
+    }
+    if info.step == first_step {
+        // Nothing to do (already trained this far); make sure the files exist all the same.
+        if !resumed {
+            save(&model, &optim, &info, &rows)?;
+        }
+    }
+    let done = info.step - first_step;
+    let secs = started.elapsed().as_secs_f64();
+    Ok(TrainSummary {
+        first_step,
+        last_step: info.step,
+        resumed,
+        final_loss: last_loss,
+        samples_per_s: if done > 0 { (done as f64 * opts.batch as f64) / secs } else { 0.0 },
+    })
+}
+
+/// Training throughput on random inputs: `steps` timed steps (after `warmup`) of batch
+/// `batch` at `h`×`w`. Returns samples per second.
+pub fn bench_train_step(
+    net: NetConfig,
+    batch: usize,
+    h: usize,
+    w: usize,
+    warmup: usize,
+    steps: usize,
+    device: &Device,
+) -> f64 {
+    use burn::tensor::{Distribution, Tensor};
+    let device = device.clone().autodiff();
+    device.seed(1);
+    let mut model = net.init(&device);
+    let mut optim = adam(&TrainOptions::default());
+    let image = Tensor::<4>::random([batch, 3, h, w], Distribution::Uniform(-1.0, 1.0), &device);
+    let depth = Tensor::<4>::random([batch, 1, h, w], Distribution::Uniform(2.0, 30.0), &device);
+    let label = Tensor::<4>::random([batch, 1, h, w], Distribution::Bernoulli(0.7), &device);
+    let k = [w as f32 * 0.5, w as f32 * 0.5, w as f32 * 0.5, h as f32 * 0.5];
+    let targets = crate::loss::Targets { depth, label, intrinsics: vec![k; batch] };
+    let mut timed = 0.0;
+    for i in 0..warmup + steps {
+        let t0 = Instant::now();
+        let out = model.forward(image.clone());
+        let parts = plane_loss(&out, &targets, &LossConfig::default());
+        let grads = GradientsParams::from_grads(parts.total.backward(), &model);
+        model = optim.step(1e-4, model, grads);
+        // Reading a parameter back waits for the step to finish on lazy backends.
+        let _ = model.num_params();
+        let _ = device.sync();
+        if i >= warmup {
+            timed += t0.elapsed().as_secs_f64();
+        }
+    }
+    (steps * batch) as f64 / timed.max(1e-9)
+}
