@@ -1,6 +1,178 @@
-//! Propagating key-frame planes to neighbouring frames.
+//! Propagating key-frame planes to every frame of a sequence.
+//!
+//! The flow is: key-frame labels → [`plane_map::build`] (fit each labelled region, lift it onto its
+//! world plane, merge planes seen in several key frames) → optional refinement of the plane
+//! parameters over every frame that sees them → one pass over the target frames, each answered by
+//! the chosen [`Method`] and handed to a [`Sink`](crate::sink::Sink).
+//!
+//! Two methods:
+//! - [`Method::Claim`] (default): every target pixel is back-projected with the target's own depth
+//!   and claimed by the world plane it lies on (depth-scaled residual along the ray + normal
+//!   agreement) inside that plane's extent (the key-frame polygons lifted onto the plane and
+//!   projected into the target); conflicts go to the smaller residual, depth holes inside an extent
+//!   are filled by the nearest plane, and regions grow from the extent over connected pixels that lie
+//!   on the plane (what a key frame could not see, e.g. behind a tree or past the image border).
+//! - [`Method::Classic`]: the dissertation's steps (relative pose, move the region's points,
+//!   RANSAC refit on the target, remove far pixels, remove geometric/photometric disagreement,
+//!   morphological closing).
+//!
+//! Everything inside this module is metric: a [`source::FrameSource`] hands out poses and depth in
+//! metres (see [`crate::scale`]).
 use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(default)]
-pub struct PropagateSettings {}
+pub mod claim;
+pub mod classic;
+pub mod extent;
+pub mod keys;
+pub mod moments;
+pub mod plane_map;
+pub mod quality;
+pub mod rays;
+pub mod run;
+pub mod source;
+
+pub use keys::{load_key_labels, KeyFrameLabels};
+pub use run::{propagate, FrameMessage, Report};
+pub use source::{FrameInfo, FrameMaps, FrameSource, SceneSource};
+
+/// How target frames are answered.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Pixels claimed by the world plane they lie on, inside the plane's extent (default).
+    #[default]
+    Claim,
+    /// The dissertation's per-key-frame refit and clean-up.
+    Classic,
+}
+
+impl Method {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Claim => "claim",
+            Method::Classic => "classic",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Method, String> {
+        match s {
+            "claim" => Ok(Method::Claim),
+            "classic" => Ok(Method::Classic),
+            other => Err(format!("unknown propagation method {other:?} (expected claim or classic)")),
+        }
+    }
+}
+
+/// Propagation settings (`[propagate]` in planeforge.toml). Depth tolerances are
+/// `rel · depth + abs`, so they grow with distance as depth noise does.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PropagateSettings {
+    /// "claim" (default) or "classic".
+    pub method: Method,
+    /// Frames after each key frame that take its planes. Default 5.
+    pub ahead: usize,
+    /// Frames before each key frame that take its planes. Default 4.
+    pub behind: usize,
+    /// A pixel lies on a plane when |map depth − plane depth| ≤ depth_rel · depth + depth_abs_m.
+    /// Default 0.03.
+    pub depth_rel: f64,
+    /// Absolute part of that tolerance, metres. Default 0.05.
+    pub depth_abs_m: f64,
+    /// Largest angle between a pixel's map normal and the plane normal, degrees. Default 30.
+    pub normal_max_deg: f64,
+    /// Estimate normals from depth when a workspace has no normal maps. Default true.
+    pub normals_from_depth: bool,
+    /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
+    pub fill_holes: bool,
+    /// Grow planes from their extent over connected pixels that lie on them. Default true.
+    pub grow: bool,
+    /// How far (metres, in the plane) growth may leave the bounding box of the plane's extent.
+    /// Default 10.
+    pub grow_m: f64,
+    /// Refine plane parameters over every target frame that sees them before the final pass.
+    /// Default true.
+    pub refine: bool,
+    /// Pixel stride of the refinement pass (every n-th row and column). Default 4.
+    pub refine_stride: usize,
+    /// Two planes of different key frames are one plane when their normals differ by at most this
+    /// (degrees), their offsets agree within the depth tolerance and their extents overlap.
+    /// Default 3.
+    pub merge_max_deg: f64,
+    /// Smallest overlap (fraction of the smaller extent, in a key frame) for that merge. Default 0.1.
+    pub merge_min_overlap: f64,
+    /// Near clipping distance for projecting extents, metres. Default 0.1.
+    pub near_m: f64,
+    /// Review a frame when its mean |plane depth − map depth| exceeds
+    /// review_residual_m + review_rel · (mean depth of its planar pixels). Default 0.1 m.
+    pub review_residual_m: f64,
+    /// Depth-proportional part of the review threshold. Default 0.01.
+    pub review_rel: f64,
+    /// Review a frame when a plane of its key frames covers less than this of its predicted
+    /// visible area (claim only). Default 0.5.
+    pub review_min_coverage: f64,
+    /// Classic: radius (pixels) of the morphological closing of each plane's mask. Default 3.
+    pub close_radius: u8,
+    /// Classic: remove pixels whose geometric and photometric depths differ by more than this
+    /// fraction of the depth. Default 0.05.
+    pub photometric_rel: f64,
+}
+
+impl Default for PropagateSettings {
+    fn default() -> Self {
+        PropagateSettings {
+            method: Method::Claim,
+            ahead: 5,
+            behind: 4,
+            depth_rel: 0.03,
+            depth_abs_m: 0.05,
+            normal_max_deg: 30.0,
+            normals_from_depth: true,
+            fill_holes: true,
+            grow: true,
+            grow_m: 10.0,
+            refine: true,
+            refine_stride: 4,
+            merge_max_deg: 3.0,
+            merge_min_overlap: 0.1,
+            near_m: 0.1,
+            review_residual_m: 0.1,
+            review_rel: 0.01,
+            review_min_coverage: 0.5,
+            close_radius: 3,
+            photometric_rel: 0.05,
+        }
+    }
+}
+
+impl PropagateSettings {
+    /// The depth tolerance at depth `z` (metres).
+    #[inline]
+    pub fn tolerance(&self, z: f64) -> f64 {
+        self.depth_rel * z + self.depth_abs_m
+    }
+
+    /// Checks the values that would make propagation meaningless.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |what: &str| Err(crate::Error::Invalid(format!("[propagate] {what}")));
+        if !(self.depth_rel >= 0.0 && self.depth_abs_m >= 0.0 && self.depth_rel + self.depth_abs_m > 0.0) {
+            return bad("depth_rel and depth_abs_m must be ≥ 0 and not both 0");
+        }
+        if !(self.normal_max_deg > 0.0 && self.normal_max_deg <= 180.0) {
+            return bad("normal_max_deg must be in (0, 180]");
+        }
+        if !(self.grow_m >= 0.0) || !(self.near_m > 0.0) {
+            return bad("grow_m must be ≥ 0 and near_m > 0");
+        }
+        if self.refine_stride == 0 {
+            return bad("refine_stride must be ≥ 1");
+        }
+        if !(self.merge_max_deg >= 0.0) || !(0.0..=1.0).contains(&self.merge_min_overlap) {
+            return bad("merge_max_deg must be ≥ 0 and merge_min_overlap in [0, 1]");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,369 @@
+//! The default method: every target pixel is claimed by the world plane it lies on.
+//!
+//! 1. Each candidate plane is moved into the target camera and its extent projected there (row
+//!    spans of the pixels whose rays meet the plane inside the lifted key-frame polygons).
+//! 2. Inside its spans a plane claims a pixel with depth when |depth − plane depth| ≤
+//!    rel·depth + abs (the residual along the ray, so the test scales with depth noise) and the map
+//!    normal agrees; among several planes the smaller residual wins (ties: nearer key frame, as the
+//!    candidates come sorted by key distance). A pixel whose depth is nearer than the plane by more
+//!    than the tolerance is an occluder and stays unclaimed. A pixel without depth takes the
+//!    nearest plane whose extent covers it (the first surface along the ray).
+//! 3. Growth: from the claimed pixels, planes spread over 4-connected unclaimed pixels that pass
+//!    the same tests, up to `grow_m` metres outside the bounding box of their extent. This recovers
+//!    what the key frames could not see (behind an occluder, past their image border).
+//!
+//! Coverage of a plane is its claimed pixels over its predicted visible area: the pixels where it
+//! is the nearest extent along the ray and nothing seen in the depth map is in front of it.
+use super::extent::{self, Span};
+use super::moments::Moments;
+use super::plane_map::PlaneRecord;
+use super::rays::Rays;
+use super::source::FrameMaps;
+use super::PropagateSettings;
+use crate::error::Result;
+use crate::plane::Plane;
+use nalgebra::Vector3;
+use planeforge_colmap::Pose;
+use std::collections::VecDeque;
+
+/// A plane offered to a target frame.
+#[derive(Clone, Copy)]
+pub struct Candidate<'a> {
+    /// Index in the plane map.
+    pub index: usize,
+    pub record: &'a PlaneRecord,
+    /// Frame distance to the nearest key frame that offers it.
+    pub key_distance: usize,
+}
+
+/// The answer for one frame: `labels[i]` = 0 or 1 + the index of the claiming candidate.
+#[derive(Clone, Debug)]
+pub struct Claims {
+    pub width: usize,
+    pub height: usize,
+    pub labels: Vec<u8>,
+    /// Per candidate: pixels claimed inside the extent, by hole filling (subset), by growth, and the
+    /// predicted visible area.
+    pub inside: Vec<usize>,
+    pub filled: Vec<usize>,
+    pub grown: Vec<usize>,
+    pub visible: Vec<usize>,
+    /// Per candidate: the plane in the target camera frame.
+    pub planes_cam: Vec<Plane>,
+}
+
+/// Candidate planes in the target camera, with what the per-pixel tests need in f32.
+struct Prepared {
+    plane: Plane,
+    n: [f32; 3],
+    d: f32,
+    spans: Vec<Span>,
+    /// In-plane frame in the camera: origin and directions, and the growth bounds.
+    o: Vector3<f64>,
+    u: Vector3<f64>,
+    v: Vector3<f64>,
+    bounds: [f64; 4],
+}
+
+fn prepare(
+    cands: &[Candidate<'_>],
+    pose: &Pose,
+    maps: &FrameMaps,
+    settings: &PropagateSettings,
+) -> Result<Vec<Prepared>> {
+    let mut out = Vec::with_capacity(cands.len());
+    for c in cands {
+        let rec = c.record;
+        let plane = rec.plane.to_cam(pose).facing_origin();
+        let spans = extent::project_extent(&rec.extent, pose, &maps.camera, settings.near_m)?;
+        let g = settings.grow_m;
+        out.push(Prepared {
+            plane,
+            n: [plane.n.x as f32, plane.n.y as f32, plane.n.z as f32],
+            d: plane.d as f32,
+            spans,
+            o: pose.rotation * rec.origin + pose.translation,
+            u: pose.rotation * rec.u,
+            v: pose.rotation * rec.v,
+            bounds: [rec.bounds[0] - g, rec.bounds[1] + g, rec.bounds[2] - g, rec.bounds[3] + g],
+        });
+    }
+    Ok(out)
+}
+
+/// Normal channels of a map, when present and of the right size.
+fn normal_slices(maps: &FrameMaps) -> Option<(&[f32], &[f32], &[f32])> {
+    let n = maps.normals.as_ref()?;
+    let plane = maps.width() * maps.height();
+    if n.width() != maps.width() || n.height() != maps.height() || n.0.channels != 3 || n.0.data.len() < 3 * plane {
+        return None;
+    }
+    let d = &n.0.data;
+    Some((&d[..plane], &d[plane..2 * plane], &d[2 * plane..3 * plane]))
+}
+
+/// Map normal agrees with the plane normal (unknown normals pass).
+#[inline(always)]
+fn normal_ok(normals: Option<(&[f32], &[f32], &[f32])>, i: usize, n: &[f32; 3], cos_min: f32) -> bool {
+    match normals {
+        None => true,
+        Some((nx, ny, nz)) => {
+            let (a, b, c) = (nx[i], ny[i], nz[i]);
+            let len2 = a * a + b * b + c * c;
+            if !(len2 > 0.25) {
+                return true;
+            }
+            (a * n[0] + b * n[1] + c * n[2]).abs() >= cos_min * len2.sqrt()
+        }
+    }
+}
+
+/// Claims every pixel of one target frame.
+pub fn claim_frame(
+    maps: &FrameMaps,
+    rays: &Rays,
+    pose: &Pose,
+    cands: &[Candidate<'_>],
+    settings: &PropagateSettings,
+) -> Result<Claims> {
+    let prepared = prepare(cands, pose, maps, settings)?;
+    let (w, h) = (maps.width(), maps.height());
+    let k = prepared.len().min(255);
+    let mut out = Claims {
+        width: w,
+        height: h,
+        labels: vec![0u8; w * h],
+        inside: vec![0; k],
+        filled: vec![0; k],
+        grown: vec![0; k],
+        visible: vec![0; k],
+        planes_cam: prepared.iter().take(k).map(|p| p.plane).collect(),
+    };
+    let depth = &maps.depth.0.data;
+    let normals = normal_slices(maps);
+    let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    let fill = settings.fill_holes;
+    let mut cursor = vec![0usize; k];
+    let mut best = vec![f32::INFINITY; w];
+    let mut best_lab = vec![0u8; w];
+    let mut near = vec![f32::INFINITY; w];
+    let mut near_lab = vec![0u8; w];
+    for r in 0..h {
+        let (xs, ys) = rays.row(r);
+        let drow = &depth[r * w..(r + 1) * w];
+        let mut touched = false;
+        for (j, p) in prepared.iter().take(k).enumerate() {
+            let spans = &p.spans;
+            let mut s = cursor[j];
+            while s < spans.len() && (spans[s].row as usize) < r {
+                s += 1;
+            }
+            let lab = (j + 1) as u8;
+            while s < spans.len() && spans[s].row as usize == r {
+                touched = true;
+                let (c0, c1) = (spans[s].c0 as usize, spans[s].c1 as usize);
+                for c in c0..c1 {
+                    let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+                    if !(a < 0.0) {
+                        continue;
+                    }
+                    let zp = -p.d / a;
+                    let z = drow[c];
+                    if z > 0.0 {
+                        let tol = rel * z + abs;
+                        if zp < near[c] {
+                            near[c] = zp;
+                            near_lab[c] = lab;
+                        }
+                        let res = (z - zp).abs();
+                        if res <= tol && res < best[c] && normal_ok(normals, r * w + c, &p.n, cos_min) {
+                            best[c] = res;
+                            best_lab[c] = lab;
+                        }
+                    } else {
+                        if zp < near[c] {
+                            near[c] = zp;
+                            near_lab[c] = lab;
+                        }
+                        if fill && zp < best[c] {
+                            best[c] = zp;
+                            best_lab[c] = lab;
+                        }
+                    }
+                }
+                s += 1;
+            }
+            cursor[j] = s;
+        }
+        if !touched {
+            continue;
+        }
+        let lrow = &mut out.labels[r * w..(r + 1) * w];
+        for c in 0..w {
+            let nl = near_lab[c];
+            if nl != 0 {
+                let z = drow[c];
+                let visible = !(z > 0.0) || z >= near[c] - (rel * z + abs);
+                if visible {
+                    out.visible[nl as usize - 1] += 1;
+                }
+                near_lab[c] = 0;
+                near[c] = f32::INFINITY;
+            }
+            let bl = best_lab[c];
+            if bl != 0 {
+                lrow[c] = bl;
+                out.inside[bl as usize - 1] += 1;
+                if !(drow[c] > 0.0) {
+                    out.filled[bl as usize - 1] += 1;
+                }
+                best_lab[c] = 0;
+                best[c] = f32::INFINITY;
+            }
+        }
+    }
+    if settings.grow {
+        grow(&mut out, &prepared[..k], maps, rays, normals, settings);
+    }
+    Ok(out)
+}
+
+/// Spreads claims over connected unclaimed pixels with depth that lie on the claiming plane.
+fn grow(
+    out: &mut Claims,
+    prepared: &[Prepared],
+    maps: &FrameMaps,
+    rays: &Rays,
+    normals: Option<(&[f32], &[f32], &[f32])>,
+    settings: &PropagateSettings,
+) {
+    let (w, h) = (out.width, out.height);
+    let depth = &maps.depth.0.data;
+    let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
+    let passes = |i: usize, k: usize| -> bool {
+        let z = depth[i];
+        if !(z > 0.0) {
+            return false;
+        }
+        let p = &prepared[k];
+        let (r, c) = (i / w, i % w);
+        let (xs, ys) = rays.row(r);
+        let (x, y) = (xs[c], ys.at(c));
+        let a = p.n[0] * x + p.n[1] * y + p.n[2];
+        if !(a < 0.0) {
+            return false;
+        }
+        let zp = -p.d / a;
+        let tol = settings.depth_rel as f32 * z + settings.depth_abs_m as f32;
+        if (z - zp).abs() > tol || !normal_ok(normals, i, &p.n, cos_min) {
+            return false;
+        }
+        let q = Vector3::new(x as f64, y as f64, 1.0) * z as f64 - p.o;
+        let (uu, vv) = (q.dot(&p.u), q.dot(&p.v));
+        uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]
+    };
+    let labels = &mut out.labels;
+    let mut queue: VecDeque<u32> = VecDeque::new();
+    for r in 0..h {
+        for c in 0..w {
+            let i = r * w + c;
+            if labels[i] == 0 {
+                continue;
+            }
+            let open = (c > 0 && labels[i - 1] == 0)
+                || (c + 1 < w && labels[i + 1] == 0)
+                || (r > 0 && labels[i - w] == 0)
+                || (r + 1 < h && labels[i + w] == 0);
+            if open {
+                queue.push_back(i as u32);
+            }
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        let i = i as usize;
+        let lab = labels[i];
+        let k = lab as usize - 1;
+        let (r, c) = (i / w, i % w);
+        let mut try_at = |j: usize, labels: &mut Vec<u8>, queue: &mut VecDeque<u32>| {
+            if labels[j] == 0 && passes(j, k) {
+                labels[j] = lab;
+                out.grown[k] += 1;
+                queue.push_back(j as u32);
+            }
+        };
+        if c > 0 {
+            try_at(i - 1, labels, &mut queue);
+        }
+        if c + 1 < w {
+            try_at(i + 1, labels, &mut queue);
+        }
+        if r > 0 {
+            try_at(i - w, labels, &mut queue);
+        }
+        if r + 1 < h {
+            try_at(i + w, labels, &mut queue);
+        }
+    }
+}
+
+/// Refinement: claims on every `stride`-th row and column (inside extents, no growth) and adds the
+/// claimed points with depth to each candidate's world-frame moments, weighted by 1/tolerance².
+pub fn accumulate(
+    maps: &FrameMaps,
+    rays: &Rays,
+    pose: &Pose,
+    cands: &[Candidate<'_>],
+    settings: &PropagateSettings,
+    stride: usize,
+    moments: &mut [Moments],
+) -> Result<()> {
+    let prepared = prepare(cands, pose, maps, settings)?;
+    let (w, h) = (maps.width(), maps.height());
+    let depth = &maps.depth.0.data;
+    let normals = normal_slices(maps);
+    let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
+    let world_from_cam = pose.inverse();
+    let stride = stride.max(1);
+    let mut best = vec![f32::INFINITY; w];
+    let mut best_lab = vec![usize::MAX; w];
+    for r in (0..h).step_by(stride) {
+        let (xs, ys) = rays.row(r);
+        for (j, p) in prepared.iter().enumerate() {
+            let first = p.spans.partition_point(|s| (s.row as usize) < r);
+            for s in p.spans[first..].iter().take_while(|s| s.row as usize == r) {
+                let c0 = (s.c0 as usize).div_ceil(stride) * stride;
+                for c in (c0..s.c1 as usize).step_by(stride) {
+                    let z = depth[r * w + c];
+                    if !(z > 0.0) {
+                        continue;
+                    }
+                    let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+                    if !(a < 0.0) {
+                        continue;
+                    }
+                    let res = (z - (-p.d / a)).abs();
+                    let tol = settings.depth_rel as f32 * z + settings.depth_abs_m as f32;
+                    if res <= tol && res < best[c] && normal_ok(normals, r * w + c, &p.n, cos_min) {
+                        best[c] = res;
+                        best_lab[c] = j;
+                    }
+                }
+            }
+        }
+        for c in (0..w).step_by(stride) {
+            let j = best_lab[c];
+            if j == usize::MAX {
+                continue;
+            }
+            let z = depth[r * w + c] as f64;
+            let x = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * z;
+            let xw = world_from_cam.rotation * x + world_from_cam.translation;
+            let tol = settings.tolerance(z);
+            moments[j].add(&xw, 1.0 / (tol * tol));
+            best_lab[c] = usize::MAX;
+            best[c] = f32::INFINITY;
+        }
+    }
+    Ok(())
+}

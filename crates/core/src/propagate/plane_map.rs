@@ -1,0 +1,480 @@
+//! The sequence's planes in the world frame (metres), built from the key frames: each labelled
+//! region is fitted on its key frame, its polygons are lifted onto the fitted plane, and planes that
+//! are one physical plane are merged — by plane id (ids are stable across label files) and, for
+//! different ids from different key frames, by parameters and overlap.
+use super::extent::{self, basis, ExtentPart, Span};
+use super::keys::KeyFrameLabels;
+use super::moments::Moments;
+use super::rays::RayCache;
+use super::run::FrameMessage;
+use super::source::{FrameMaps, FrameSource};
+use super::PropagateSettings;
+use crate::error::Result;
+use crate::fit::{fit_region, FitSettings};
+use crate::labels::raster::{labelled_planes_checked, rasterise_checked, LabelledPlane, Mask};
+use crate::plane::Plane;
+use nalgebra::Vector3;
+use planeforge_colmap::{Camera, Pose};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// How the key-frame fit of a plane went (first key frame that labelled it, or the merged sums).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct KeyFit {
+    pub labelled: usize,
+    pub kept: usize,
+    pub inliers: usize,
+    pub inlier_ratio: f64,
+    pub rms_m: f64,
+}
+
+/// One world plane of the sequence.
+#[derive(Clone, Debug)]
+pub struct PlaneRecord {
+    /// Global plane id (the smallest id among the labels merged into it).
+    pub id: u32,
+    pub class: String,
+    /// World frame, metres.
+    pub plane: Plane,
+    pub extent: Vec<ExtentPart>,
+    /// Key frames that labelled it.
+    pub key_frames: Vec<usize>,
+    /// Other label ids merged into this plane.
+    pub aliases: Vec<u32>,
+    /// Inlier moments (world frame) of the key-frame fits.
+    pub moments: Moments,
+    pub fit: KeyFit,
+    /// In-plane frame: origin, two directions, and the extent's bounding box in it
+    /// [u_min, u_max, v_min, v_max] (metres) — the bound for growth.
+    pub origin: Vector3<f64>,
+    pub u: Vector3<f64>,
+    pub v: Vector3<f64>,
+    pub bounds: [f64; 4],
+}
+
+impl PlaneRecord {
+    /// Recomputes the in-plane frame and the extent's bounding box for the current plane.
+    pub fn update_frame(&mut self) {
+        let n = self.plane.n;
+        let centre = self.moments.centroid().unwrap_or_else(|| -self.plane.d * n.into_inner());
+        self.origin = centre - n.into_inner() * self.plane.signed_distance(&centre.into());
+        let (u, v) = basis(&n);
+        self.u = u;
+        self.v = v;
+        let mut b = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
+        for part in &self.extent {
+            for p in part.regions.iter().flatten() {
+                let q = p - self.origin;
+                let (a, c) = (q.dot(&u), q.dot(&v));
+                b = [b[0].min(a), b[1].max(a), b[2].min(c), b[3].max(c)];
+            }
+        }
+        self.bounds = b;
+    }
+}
+
+/// A key frame as propagation keeps it: its camera at map size, and its labelled planes with the
+/// index of the world plane each became (None when its fit failed).
+#[derive(Clone, Debug)]
+pub struct KeyEntry {
+    pub frame: usize,
+    pub camera: Camera,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub planes: Vec<(LabelledPlane, Option<usize>)>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct PlaneMap {
+    pub planes: Vec<PlaneRecord>,
+    /// In frame order.
+    pub keys: Vec<KeyEntry>,
+}
+
+impl PlaneMap {
+    pub fn key(&self, frame: usize) -> Option<&KeyEntry> {
+        self.keys.iter().find(|k| k.frame == frame)
+    }
+
+    /// Indices of the world planes labelled in a key frame.
+    pub fn planes_of_key(&self, frame: usize) -> Vec<usize> {
+        let mut v: Vec<usize> =
+            self.key(frame).map(|k| k.planes.iter().filter_map(|p| p.1).collect()).unwrap_or_default();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+}
+
+/// One labelled plane after its key-frame fit.
+struct KeyPlane {
+    frame: usize,
+    label: LabelledPlane,
+    plane: Plane,
+    part: ExtentPart,
+    moments: Moments,
+    fit: KeyFit,
+}
+
+/// Back-projects a frame's depth under a mask and adds the pixels within `tol` of a camera-frame
+/// plane to world-frame moments, weighted by 1/tolerance² (depth noise grows with distance).
+pub fn accumulate_inliers(
+    mask: &Mask,
+    maps: &FrameMaps,
+    rays: &super::rays::Rays,
+    plane_cam: &Plane,
+    world_from_cam: &Pose,
+    settings: &PropagateSettings,
+    max_depth: f64,
+    moments: &mut Moments,
+) {
+    let (w, h) = (maps.width(), maps.height());
+    for r in 0..h.min(mask.height) {
+        for c in 0..w.min(mask.width) {
+            if !mask.get(r, c) {
+                continue;
+            }
+            let z = maps.depth.depth(r, c) as f64;
+            if !(z > 0.0 && z <= max_depth) {
+                continue;
+            }
+            let x = rays.ray(r, c) * z;
+            let tol = settings.tolerance(z);
+            if plane_cam.signed_distance(&x.into()).abs() <= tol {
+                let xw = world_from_cam.rotation * x + world_from_cam.translation;
+                moments.add(&xw, 1.0 / (tol * tol));
+            }
+        }
+    }
+}
+
+fn fit_key_frame(
+    source: &dyn FrameSource,
+    key: &KeyFrameLabels,
+    fit: &FitSettings,
+    settings: &PropagateSettings,
+    rays: &RayCache,
+) -> (Option<(KeyEntry, Vec<KeyPlane>)>, Vec<FrameMessage>) {
+    let info = &source.frames()[key.frame];
+    let mut msgs = Vec::new();
+    let msg = |m: String| FrameMessage::for_frame(key.frame, &info.name, m);
+    let maps = match source.load(key.frame, false) {
+        Ok(Some(m)) => m,
+        Ok(None) => {
+            msgs.push(msg(format!("key frame has no depth map; its labels ({}) are not used", key.path.display())));
+            return (None, msgs);
+        }
+        Err(e) => {
+            msgs.push(msg(format!("key frame maps could not be read: {e}; its labels are not used")));
+            return (None, msgs);
+        }
+    };
+    let rays = match rays.get(&maps.camera) {
+        Ok(r) => r,
+        Err(e) => {
+            msgs.push(msg(format!("{e}; key frame not used")));
+            return (None, msgs);
+        }
+    };
+    let (w, h) = (maps.width(), maps.height());
+    let (labelled, issues) = labelled_planes_checked(&key.file);
+    for i in issues {
+        msgs.push(msg(format!("{}: {i}", key.path.display())));
+    }
+    let (iw, ih) = (key.file.image_width, key.file.image_height);
+    let (sx, sy) = (w as f64 / iw as f64, h as f64 / ih as f64);
+    let world_from_cam = info.cam_from_world.inverse();
+    let mut entry = KeyEntry {
+        frame: key.frame,
+        camera: maps.camera.clone(),
+        image_width: iw,
+        image_height: ih,
+        planes: Vec::new(),
+    };
+    let mut out = Vec::new();
+    for lp in labelled {
+        let (mask, issues) = rasterise_checked(&lp, iw, ih, w, h);
+        for i in issues {
+            msgs.push(msg(format!("{}: {i}", key.path.display())));
+        }
+        if mask.count() == 0 {
+            entry.planes.push((lp, None));
+            continue;
+        }
+        let fitted = match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, fit) {
+            Ok(f) => f,
+            Err(e) => {
+                msgs.push(msg(format!("plane {} ({}): dropped: {e}", lp.plane_id, lp.class)));
+                entry.planes.push((lp, None));
+                continue;
+            }
+        };
+        let plane_cam = fitted.plane_cam.facing_origin();
+        let lift = |polys: &[Vec<[f64; 2]>]| -> Result<Vec<Vec<Vector3<f64>>>> {
+            let mut v = Vec::new();
+            for p in polys {
+                let scaled: Vec<[f64; 2]> = p.iter().map(|q| [q[0] * sx, q[1] * sy]).collect();
+                let lifted = extent::lift_polygon(&scaled, &maps.camera, &plane_cam, fit.max_depth_m)?;
+                if lifted.len() >= 3 {
+                    v.push(lifted.iter().map(|x| world_from_cam.rotation * x + world_from_cam.translation).collect());
+                }
+            }
+            Ok(v)
+        };
+        let part = match (lift(&lp.regions), lift(&lp.holes)) {
+            (Ok(regions), Ok(holes)) => ExtentPart { key_frame: key.frame, regions, holes },
+            (Err(e), _) | (_, Err(e)) => {
+                msgs.push(msg(format!("plane {}: {e}; dropped", lp.plane_id)));
+                entry.planes.push((lp, None));
+                continue;
+            }
+        };
+        if part.regions.is_empty() {
+            msgs.push(msg(format!(
+                "plane {} ({}): its polygons lie beyond max_depth_m or behind the camera; dropped",
+                lp.plane_id, lp.class
+            )));
+            entry.planes.push((lp, None));
+            continue;
+        }
+        let plane = plane_cam.to_world(&info.cam_from_world);
+        let foot = world_from_cam.rotation * (-plane_cam.d * plane_cam.n.into_inner()) + world_from_cam.translation;
+        let mut moments = Moments::new(foot);
+        accumulate_inliers(
+            &fitted.inlier_mask,
+            &maps,
+            &rays,
+            &plane_cam,
+            &world_from_cam,
+            settings,
+            f64::INFINITY,
+            &mut moments,
+        );
+        let kf = KeyFit {
+            labelled: fitted.labelled,
+            kept: fitted.kept,
+            inliers: fitted.inliers,
+            inlier_ratio: fitted.inlier_ratio,
+            rms_m: fitted.rms,
+        };
+        out.push(KeyPlane { frame: key.frame, label: lp.clone(), plane, part, moments, fit: kf });
+        entry.planes.push((lp, Some(usize::MAX))); // resolved after merging
+    }
+    (Some((entry, out)), msgs)
+}
+
+/// Angle between two planes' normals (orientation ignored), degrees.
+pub fn angle_deg(a: &Plane, b: &Plane) -> f64 {
+    a.n.dot(&b.n).abs().min(1.0).acos().to_degrees()
+}
+
+/// Builds the plane map from the key frames (in parallel). Messages name the frame and plane.
+pub fn build(
+    source: &dyn FrameSource,
+    keys: &[KeyFrameLabels],
+    fit: &FitSettings,
+    settings: &PropagateSettings,
+    rays: &RayCache,
+) -> (PlaneMap, Vec<FrameMessage>) {
+    let results: Vec<_> = keys.par_iter().map(|k| fit_key_frame(source, k, fit, settings, rays)).collect();
+    let mut messages = Vec::new();
+    let mut entries = Vec::new();
+    let mut key_planes = Vec::new();
+    for (r, m) in results {
+        messages.extend(m);
+        if let Some((e, p)) = r {
+            entries.push(e);
+            key_planes.extend(p);
+        }
+    }
+    let frames = source.frames();
+    // 1. Same id → same plane.
+    let mut groups: BTreeMap<u32, Vec<KeyPlane>> = BTreeMap::new();
+    for kp in key_planes {
+        groups.entry(kp.label.plane_id).or_default().push(kp);
+    }
+    let mut records: Vec<PlaneRecord> = Vec::new();
+    for (id, group) in groups {
+        let first = &group[0];
+        let mut rec = PlaneRecord {
+            id,
+            class: first.label.class.clone(),
+            plane: first.plane,
+            extent: Vec::new(),
+            key_frames: Vec::new(),
+            aliases: Vec::new(),
+            moments: Moments::new(first.moments.origin()),
+            fit: first.fit.clone(),
+            origin: Vector3::zeros(),
+            u: Vector3::zeros(),
+            v: Vector3::zeros(),
+            bounds: [0.0; 4],
+        };
+        for kp in &group {
+            let angle = angle_deg(&kp.plane, &first.plane);
+            if angle > 10.0 {
+                messages.push(FrameMessage::for_frame(
+                    kp.frame,
+                    &frames[kp.frame].name,
+                    format!(
+                        "plane {id}: its fit differs by {angle:.1}° from the one in {}; the labels are merged by id",
+                        frames[first.frame].name
+                    ),
+                ));
+            }
+            if kp.label.class != rec.class {
+                messages.push(FrameMessage::for_frame(
+                    kp.frame,
+                    &frames[kp.frame].name,
+                    format!(
+                        "plane {id}: class {:?} differs from {:?} in {}",
+                        kp.label.class, rec.class, frames[first.frame].name
+                    ),
+                ));
+            }
+            rec.moments.merge(&kp.moments);
+            rec.extent.push(kp.part.clone());
+            rec.key_frames.push(kp.frame);
+        }
+        if group.len() > 1 {
+            rec.fit = sum_fits(group.iter().map(|k| &k.fit));
+        }
+        records.push(rec);
+    }
+    // 2. Different ids from different key frames that are the same physical plane.
+    let cams: BTreeMap<usize, (Camera, Pose)> =
+        entries.iter().map(|e| (e.frame, (e.camera.clone(), frames[e.frame].cam_from_world))).collect();
+    let mut parent: Vec<usize> = (0..records.len()).collect();
+    fn find(p: &mut Vec<usize>, i: usize) -> usize {
+        let mut r = i;
+        while p[r] != r {
+            r = p[r];
+        }
+        let mut k = i;
+        while p[k] != r {
+            let next = p[k];
+            p[k] = r;
+            k = next;
+        }
+        r
+    }
+    for i in 0..records.len() {
+        for j in i + 1..records.len() {
+            let (a, b) = (&records[i], &records[j]);
+            if a.key_frames.iter().any(|k| b.key_frames.contains(k)) {
+                continue; // a person told them apart in one key frame
+            }
+            if angle_deg(&a.plane, &b.plane) > settings.merge_max_deg {
+                continue;
+            }
+            if !same_offset(a, b, &cams, settings) || !overlapping(a, b, &cams, settings) {
+                continue;
+            }
+            let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+            if ri != rj {
+                let (lo, hi) = if records[ri].id <= records[rj].id { (ri, rj) } else { (rj, ri) };
+                parent[hi] = lo;
+            }
+        }
+    }
+    let mut merged: BTreeMap<usize, PlaneRecord> = BTreeMap::new();
+    for (i, rec) in records.into_iter().enumerate() {
+        let root = find(&mut parent, i);
+        match merged.get_mut(&root) {
+            None => {
+                merged.insert(root, rec);
+            }
+            Some(target) => {
+                messages.push(FrameMessage::general(format!(
+                    "plane {} ({}) is the same physical plane as plane {} ({}): merged",
+                    rec.id, rec.class, target.id, target.class
+                )));
+                target.aliases.push(rec.id);
+                target.aliases.extend(rec.aliases.iter().copied());
+                target.moments.merge(&rec.moments);
+                target.extent.extend(rec.extent);
+                target.key_frames.extend(rec.key_frames);
+                target.fit = sum_fits([&target.fit, &rec.fit].into_iter());
+            }
+        }
+    }
+    let mut planes: Vec<PlaneRecord> = merged.into_values().collect();
+    planes.sort_by_key(|p| p.id);
+    for p in &mut planes {
+        p.key_frames.sort_unstable();
+        p.key_frames.dedup();
+        if let Some(fitted) = p.moments.plane() {
+            // Keep the orientation of the key-frame fit.
+            p.plane = if fitted.n.dot(&p.plane.n) < 0.0 { Plane { n: -fitted.n, d: -fitted.d } } else { fitted };
+        }
+        p.update_frame();
+    }
+    // Resolve each key-frame label to the world plane it became.
+    let index_of = |id: u32| planes.iter().position(|p| p.id == id || p.aliases.contains(&id));
+    for e in &mut entries {
+        for (lp, idx) in &mut e.planes {
+            if idx.is_some() {
+                *idx = index_of(lp.plane_id);
+            }
+        }
+    }
+    entries.sort_by_key(|e| e.frame);
+    (PlaneMap { planes, keys: entries }, messages)
+}
+
+fn sum_fits<'a>(fits: impl Iterator<Item = &'a KeyFit>) -> KeyFit {
+    let mut s = KeyFit::default();
+    let mut sq = 0.0;
+    for f in fits {
+        s.labelled += f.labelled;
+        s.kept += f.kept;
+        s.inliers += f.inliers;
+        sq += f.rms_m * f.rms_m * f.inliers as f64;
+    }
+    s.inlier_ratio = if s.kept > 0 { s.inliers as f64 / s.kept as f64 } else { 0.0 };
+    s.rms_m = if s.inliers > 0 { (sq / s.inliers as f64).sqrt() } else { 0.0 };
+    s
+}
+
+/// Each plane's support centroid lies on the other plane within the depth tolerance at the
+/// distance it is seen from.
+fn same_offset(
+    a: &PlaneRecord,
+    b: &PlaneRecord,
+    cams: &BTreeMap<usize, (Camera, Pose)>,
+    s: &PropagateSettings,
+) -> bool {
+    let check = |x: &PlaneRecord, y: &PlaneRecord| -> bool {
+        let Some(c) = x.moments.centroid() else { return false };
+        let Some((_, pose)) = x.key_frames.first().and_then(|k| cams.get(k)) else { return false };
+        let range = (c - pose.center().coords).norm();
+        y.plane.signed_distance(&c.into()).abs() <= s.tolerance(range)
+    };
+    check(a, b) && check(b, a)
+}
+
+/// The extents overlap by at least `merge_min_overlap` of the smaller one, seen from a key frame
+/// of `b`.
+fn overlapping(
+    a: &PlaneRecord,
+    b: &PlaneRecord,
+    cams: &BTreeMap<usize, (Camera, Pose)>,
+    s: &PropagateSettings,
+) -> bool {
+    for k in &b.key_frames {
+        let Some((camera, pose)) = cams.get(k) else { continue };
+        let sa: Vec<Span> = match extent::project_extent(&a.extent, pose, camera, s.near_m) {
+            Ok(v) => v,
+            Err(_) => continue,
+        };
+        let sb = match extent::project_extent(&b.extent, pose, camera, s.near_m) {
+            Ok(v) => v,
+            Err(_) => continue,
+        };
+        let smaller = extent::area(&sa).min(extent::area(&sb));
+        if smaller > 0 && extent::intersection_area(&sa, &sb) as f64 >= s.merge_min_overlap * smaller as f64 {
+            return true;
+        }
+    }
+    false
+}

@@ -1,0 +1,115 @@
+//! Where propagation gets its frames: poses and per-frame maps, already metric. Maps are loaded
+//! one frame at a time so memory stays bounded by the number of frames in flight.
+use crate::error::Result;
+use crate::scale::Metric;
+use crate::scene::Scene;
+use planeforge_colmap::{Camera, DepthMap, MapKind, NormalMap, Pose};
+
+/// What propagation knows about a frame without loading its maps.
+#[derive(Clone, Debug)]
+pub struct FrameInfo {
+    /// Name as in the model, e.g. `000012.png`.
+    pub name: String,
+    /// Output stem, e.g. `000012`.
+    pub stem: String,
+    /// Size of the image the labels are drawn on.
+    pub image_width: u32,
+    pub image_height: u32,
+    /// Metric `cam_from_world`.
+    pub cam_from_world: Pose,
+}
+
+/// One frame's maps, in metres. Pixel (c, r) of a map is the ray through the centre
+/// (c + 0.5, r + 0.5) of `camera` (the image camera scaled to the map size).
+#[derive(Clone, Debug)]
+pub struct FrameMaps {
+    pub camera: Camera,
+    /// z-depth in metres; ≤ 0 (or not finite) = no depth.
+    pub depth: DepthMap,
+    /// Unit camera-frame normals facing the camera, when the workspace has them.
+    pub normals: Option<NormalMap>,
+    /// The other depth kind (photometric when `depth` is geometric), metres, when asked for and present.
+    pub second_depth: Option<DepthMap>,
+}
+
+impl FrameMaps {
+    pub fn width(&self) -> usize {
+        self.depth.width()
+    }
+    pub fn height(&self) -> usize {
+        self.depth.height()
+    }
+}
+
+pub trait FrameSource: Sync {
+    /// Every frame of the sequence, in order.
+    fn frames(&self) -> &[FrameInfo];
+    /// Loads one frame's maps; `Ok(None)` when the frame has no depth map. `second_depth` asks for
+    /// the other depth kind as well (the classic method compares them).
+    fn load(&self, index: usize, second_depth: bool) -> Result<Option<FrameMaps>>;
+}
+
+/// Frames of a [`Scene`], made metric by a [`Metric`].
+pub struct SceneSource<'a> {
+    scene: &'a Scene,
+    metric: Metric,
+    frames: Vec<FrameInfo>,
+}
+
+impl<'a> SceneSource<'a> {
+    pub fn new(scene: &'a Scene, metric: Metric) -> SceneSource<'a> {
+        let frames = scene
+            .frames
+            .iter()
+            .map(|f| FrameInfo {
+                name: f.name.clone(),
+                stem: f.stem.clone(),
+                image_width: f.camera.width as u32,
+                image_height: f.camera.height as u32,
+                cam_from_world: metric.pose(&f.cam_from_world),
+            })
+            .collect();
+        SceneSource { scene, metric, frames }
+    }
+
+    pub fn metric(&self) -> &Metric {
+        &self.metric
+    }
+}
+
+impl FrameSource for SceneSource<'_> {
+    fn frames(&self) -> &[FrameInfo] {
+        &self.frames
+    }
+
+    fn load(&self, index: usize, second_depth: bool) -> Result<Option<FrameMaps>> {
+        let Some(mut depth) = self.scene.depth(index)? else {
+            return Ok(None);
+        };
+        let (w, h) = (depth.width(), depth.height());
+        scale_depth(&mut depth, self.metric.metres_per_unit);
+        let normals = self.scene.normals(index)?.filter(|n| n.width() == w && n.height() == h);
+        let second = if second_depth {
+            let other = match self.scene.depth_kind {
+                MapKind::Geometric => MapKind::Photometric,
+                MapKind::Photometric => MapKind::Geometric,
+            };
+            self.scene.depth_of_kind(index, other)?.filter(|d| d.width() == w && d.height() == h).map(|mut d| {
+                scale_depth(&mut d, self.metric.metres_per_unit);
+                d
+            })
+        } else {
+            None
+        };
+        let camera = self.scene.camera_for_map(index, w, h);
+        Ok(Some(FrameMaps { camera, depth, normals, second_depth: second }))
+    }
+}
+
+/// Model units → metres, in place; invalid values become 0.
+pub fn scale_depth(depth: &mut DepthMap, metres_per_unit: f64) {
+    let s = metres_per_unit as f32;
+    for z in depth.0.data.iter_mut() {
+        *z = if z.is_finite() && *z > 0.0 { *z * s } else { 0.0 };
+    }
+}
