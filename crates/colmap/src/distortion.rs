@@ -199,3 +199,48 @@ fn newton(f: impl Fn(P2) -> P2, target: P2, tol: f64) -> Option<P2> {
     let fx = f(x);
     (norm([fx[0] - target[0], fx[1] - target[1]]) <= tol).then_some(x)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equidistant_mapping_inverts() {
+        for p in [[0.0, 0.0], [1e-20, 0.0], [0.3, -0.2], [5.0, 7.0], [-40.0, 3.0]] {
+            let q = to_equidistant(p);
+            assert!(norm(q) < std::f64::consts::FRAC_PI_2);
+            let back = from_equidistant(q).unwrap();
+            assert!(
+                (back[0] - p[0]).abs() <= 1e-12 * (1.0 + norm(p)) && (back[1] - p[1]).abs() <= 1e-12 * (1.0 + norm(p))
+            );
+        }
+        assert_eq!(from_equidistant([2.0, 0.0]), None);
+        assert_eq!(from_equidistant([f64::NAN, 0.0]), None);
+    }
+
+    #[test]
+    fn fov_series_branches_meet_the_exact_formula() {
+        // Just outside the thresholds the exact formula is used; just inside, the series.
+        for omega in [0.9, 1e-8 * 0.99, 1e-8 * 1.01] {
+            for r in [1e-8 * 0.99, 1e-8 * 1.01, 0.5] {
+                let d = fov_distort(omega, [r, 0.0]);
+                let back = fov_undistort(omega, d).unwrap();
+                assert!((back[0] - r).abs() <= 1e-15 * (1.0 + r), "ω {omega} r {r}: {back:?}");
+            }
+        }
+        // r·factor = atan(2r·tan(ω/2))/ω; at r = 0.8, ω = 0.9: atan(1.6·0.48306)/0.9 = 0.7310992.
+        let d = fov_distort(0.9, [0.8, 0.0])[0];
+        assert!((d - (1.6 * (0.45f64).tan()).atan() / 0.9).abs() < 1e-15);
+        assert!((d - 0.7310992).abs() < 1e-7);
+        assert_eq!(fov_undistort(0.9, [2.0, 0.0]), None);
+    }
+
+    #[test]
+    fn newton_reports_failure() {
+        // No solution: the map is bounded by 1.
+        assert_eq!(newton(|p| [p[0].tanh(), p[1]], [1.5, 0.0], 1e-12), None);
+        assert_eq!(newton(|_| [f64::NAN, 0.0], [0.1, 0.0], 1e-12), None);
+        let x = newton(|p| [p[0] + 0.1 * p[0].powi(3), p[1]], [0.5, 0.25], 1e-14).unwrap();
+        assert!((x[0] + 0.1 * x[0].powi(3) - 0.5).abs() < 1e-14 && x[1] == 0.25);
+    }
+}
