@@ -28,17 +28,18 @@ use std::sync::{Arc, Mutex};
 
 /// Reads both folders and evaluates every frame present in both (see the module docs).
 pub fn evaluate(pred_dir: &Path, gt_dir: &Path, opts: &EvalOptions) -> Result<EvalReport> {
-    evaluate_with_progress(pred_dir, gt_dir, opts, &|| {})
+    evaluate_with_progress(pred_dir, gt_dir, opts, &|_| {})
 }
 
-/// [`evaluate`], calling `on_frame` after each frame (for a progress bar).
+/// [`evaluate`], calling `on_frame(total)` after each frame (for a progress bar).
 pub fn evaluate_with_progress(
     pred_dir: &Path,
     gt_dir: &Path,
     opts: &EvalOptions,
-    on_frame: &(dyn Fn() + Sync),
+    on_frame: &(dyn Fn(usize) + Sync),
 ) -> Result<EvalReport> {
     let source = Source::open(pred_dir, gt_dir, opts)?;
+    let total = source.common.len();
     let results: Vec<Result<std::result::Result<super::FrameEval, Skip>>> = source
         .common
         .par_iter()
@@ -46,7 +47,7 @@ pub fn evaluate_with_progress(
             let r = source.load(stem, opts).map(|input| {
                 input.and_then(|f| evaluate_frame(&f, opts).map_err(|reason| Skip { stem: stem.clone(), reason }))
             });
-            on_frame();
+            on_frame(total);
             r
         })
         .collect();
@@ -200,6 +201,15 @@ impl Source {
         };
         let ps = stems(&pred)?;
         let gs = stems(&gt)?;
+        if ps.intersection(&gs).next().is_none() {
+            return Err(Error::Invalid(format!(
+                "{} ({} frames) and {} ({} frames) have no frame stem in common under segmentation/",
+                pred.display(),
+                ps.len(),
+                gt.display(),
+                gs.len()
+            )));
+        }
         Ok(Source {
             common: ps.intersection(&gs).cloned().collect(),
             missing_pred: gs.difference(&ps).cloned().collect(),

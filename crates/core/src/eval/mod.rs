@@ -9,6 +9,7 @@
 //! [`EvalReport::per_frame_csv`] present the result.
 pub mod depth;
 pub mod dice;
+pub mod fixture;
 pub mod frame;
 pub mod input;
 pub mod load;
@@ -19,7 +20,7 @@ pub mod segmentation;
 
 pub use frame::{evaluate_frame, FrameEval};
 pub use input::{DepthSource, FrameInput, LabelMap, Rays};
-pub use load::evaluate;
+pub use load::{evaluate, evaluate_with_progress};
 pub use matching::Matching;
 pub use report::{Curve, EvalReport, KeyDistanceRow, Metric, Skip};
 
