@@ -1,6 +1,87 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `planeforge bench eval`: evaluation throughput on a synthetic street (default 1,000 frames
+//! at 320×192). Times the metrics on frames in memory, then, separately, reading the same frames
+//! from an `out/` + `gt/` pair of folders, and the whole `evaluate` call. One JSON line.
+use anyhow::Context;
+use planeforge_core::eval::fixture::Street;
+use planeforge_core::eval::load::load_frames;
+use planeforge_core::eval::{evaluate, evaluate_frames, EvalOptions};
+use rayon::prelude::*;
+use std::path::PathBuf;
+use std::time::Instant;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("planeforge bench eval is not implemented yet")
+/// The target of issue 6: 1,000 frames at 192×320 within this many seconds.
+const BUDGET_S: f64 = 5.0;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value_t = 1000)]
+    pub frames: usize,
+    #[arg(long, default_value_t = 320)]
+    pub width: usize,
+    #[arg(long, default_value_t = 192)]
+    pub height: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Only time the metrics on in-memory frames (no files written).
+    #[arg(long)]
+    pub no_load: bool,
+    /// Folder for the written frames (default: a temporary folder, removed afterwards).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let street = Street::new(args.frames, args.width, args.height, args.seed);
+    let rays = street.rays();
+    let opts = EvalOptions::default();
+    // Frames are generated in chunks (not timed) so memory stays bounded.
+    let chunk = 100;
+    let (mut eval_s, mut dice_sum, mut evaluated) = (0.0, 0.0, 0usize);
+    for start in (0..args.frames).step_by(chunk) {
+        let inputs: Vec<_> =
+            (start..(start + chunk).min(args.frames)).into_par_iter().map(|k| street.input(k, &rays)).collect();
+        let t = Instant::now();
+        let report = evaluate_frames(&inputs, &opts);
+        eval_s += t.elapsed().as_secs_f64();
+        anyhow::ensure!(report.skipped.is_empty(), "benchmark frames were skipped: {:?}", report.skipped.first());
+        evaluated += report.frames.len();
+        dice_sum += report.frames.iter().filter_map(|f| f.dice).sum::<f64>();
+    }
+    let mut line = serde_json::json!({
+        "bench": "eval",
+        "frames": args.frames,
+        "width": args.width,
+        "height": args.height,
+        "threads": rayon::current_num_threads(),
+        "eval_s": eval_s,
+        "eval_frames_per_s": evaluated as f64 / eval_s,
+        "budget_s": BUDGET_S,
+        "eval_within_budget": args.frames <= 1000 && eval_s <= BUDGET_S,
+        "mean_dice_percent": 100.0 * dice_sum / evaluated.max(1) as f64,
+    });
+    if !args.no_load {
+        let temp = args.dir.is_none();
+        let dir = args
+            .dir
+            .clone()
+            .unwrap_or_else(|| std::env::temp_dir().join(format!("planeforge-bench-eval-{}", std::process::id())));
+        let (pred, gt) = (dir.join("out"), dir.join("gt"));
+        street.write(&pred, &gt).with_context(|| format!("writing benchmark frames under {}", dir.display()))?;
+        let t = Instant::now();
+        let loaded = load_frames(&pred, &gt, &opts)?;
+        let load_s = t.elapsed().as_secs_f64();
+        anyhow::ensure!(loaded.iter().all(|f| f.is_ok()), "benchmark frames failed to load");
+        drop(loaded);
+        let t = Instant::now();
+        let report = evaluate(&pred, &gt, &opts)?;
+        let total_s = t.elapsed().as_secs_f64();
+        anyhow::ensure!(report.frames.len() == args.frames, "only {} frames evaluated from disk", report.frames.len());
+        line["load_s"] = load_s.into();
+        line["load_and_eval_s"] = total_s.into();
+        if temp {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+        }
+    }
+    println!("{line}");
+    Ok(())
 }
