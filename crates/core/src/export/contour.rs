@@ -113,7 +113,8 @@ fn trace(mask: &Mask) -> Vec<Traced> {
             }
         }
         let m = simple.len();
-        let area2: i64 = (0..m).map(|i| simple[i][0] * simple[(i + 1) % m][1] - simple[(i + 1) % m][0] * simple[i][1]).sum();
+        let area2: i64 =
+            (0..m).map(|i| simple[i][0] * simple[(i + 1) % m][1] - simple[(i + 1) % m][0] * simple[i][1]).sum();
         let d = dir(edges[start]);
         let a = xy(edges[start].0);
         // Left of the edge (outside a region, inside a hole's background): (dy, −dx).
@@ -129,7 +130,11 @@ fn trace(mask: &Mask) -> Vec<Traced> {
 
 /// Even-odd point-in-ring test (the point is never on an edge: pixel centres vs integer rings).
 fn contains(ring: &Traced, p: [f64; 2]) -> bool {
-    if p[0] < ring.bbox[0] as f64 || p[0] > ring.bbox[2] as f64 || p[1] < ring.bbox[1] as f64 || p[1] > ring.bbox[3] as f64 {
+    if p[0] < ring.bbox[0] as f64
+        || p[0] > ring.bbox[2] as f64
+        || p[1] < ring.bbox[1] as f64
+        || p[1] > ring.bbox[3] as f64
+    {
         return false;
     }
     let n = ring.pts.len();

@@ -80,7 +80,8 @@ pub(crate) fn write_frame(dir: &OutDir, j: &Job<'_>, size: Option<Size>, opts: &
         None => {
             let rel = frame.name.replace('\\', "/");
             dir.copy(&format!("{folder}/{rel}"), &p.image_path(j.frame))?;
-            let camera = json!({"model": cam.model.name(), "width": cam.width, "height": cam.height, "params": cam.params});
+            let camera =
+                json!({"model": cam.model.name(), "width": cam.width, "height": cam.height, "params": cam.params});
             (p.labels(j.frame)?, j.frame.planes.clone(), rel, camera)
         }
         Some(size) => {

@@ -222,7 +222,8 @@ fn lift_frame(
 fn close_cells(cells: &HashSet<(i64, i64)>) -> Vec<(i64, i64)> {
     let n8 = |(x, y): (i64, i64)| (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (x + dx, y + dy)));
     let dilated: HashSet<(i64, i64)> = cells.iter().flat_map(|&c| n8(c)).collect();
-    let mut closed: Vec<(i64, i64)> = dilated.iter().copied().filter(|&c| n8(c).all(|q| dilated.contains(&q))).collect();
+    let mut closed: Vec<(i64, i64)> =
+        dilated.iter().copied().filter(|&c| n8(c).all(|q| dilated.contains(&q))).collect();
     closed.sort_unstable();
     closed
 }
@@ -262,7 +263,8 @@ pub fn convex_hull(points: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
     if pts.len() < 3 {
         return pts;
     }
-    let cross = |o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>| (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
+    let cross =
+        |o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>| (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
     let mut hull: Vec<Vector2<f64>> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
@@ -291,7 +293,8 @@ fn add_frustum(mesh: &mut Mesh, p: &Propagated, f: &super::project::PropagatedFr
     let corners: Vec<u32> = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)]
         .iter()
         .map(|&(u, v)| {
-            let ray = cam.unproject(&Vector2::new(u, v)).unwrap_or_else(|_| Vector3::new((u - cx) / fx, (v - cy) / fy, 1.0));
+            let ray =
+                cam.unproject(&Vector2::new(u, v)).unwrap_or_else(|_| Vector3::new((u - cx) / fx, (v - cy) / fy, 1.0));
             let x = world_from_cam.transform(&Point3::from(ray * depth));
             mesh.add_vertex([x.x as f32, x.y as f32, x.z as f32], colour)
         })
@@ -308,8 +311,10 @@ mod tests {
 
     #[test]
     fn hull_of_square_with_inner_points() {
-        let pts: Vec<Vector2<f64>> =
-            [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (1.0, 1.0), (1.0, 0.0)].iter().map(|&(x, y)| Vector2::new(x, y)).collect();
+        let pts: Vec<Vector2<f64>> = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (1.0, 1.0), (1.0, 0.0)]
+            .iter()
+            .map(|&(x, y)| Vector2::new(x, y))
+            .collect();
         let h = convex_hull(&pts);
         assert_eq!(h.len(), 4);
         let area: f64 = (0..4).map(|i| h[i].x * h[(i + 1) % 4].y - h[(i + 1) % 4].x * h[i].y).sum::<f64>() / 2.0;

@@ -76,7 +76,9 @@ impl std::str::FromStr for Format {
             "planeae" => Format::PlaneAe,
             "labelme" => Format::LabelMe,
             "coco" => Format::Coco,
-            _ => return Err(format!("unknown format {s:?}: expected planerecover, planercnn, planeae, labelme or coco")),
+            _ => {
+                return Err(format!("unknown format {s:?}: expected planerecover, planercnn, planeae, labelme or coco"))
+            }
         })
     }
 }
@@ -94,6 +96,8 @@ pub struct ExportOptions {
     /// Size of the evaluation label maps (PlaneRecover); None = the export size.
     pub eval_size: Option<Size>,
     pub jpeg_quality: u8,
+    /// Not part of the manifest: a re-run with it writes the same bytes.
+    #[serde(skip)]
     pub overwrite: bool,
     /// Export only the propagated frames instead of failing on missing ones.
     pub skip_missing: bool,
@@ -228,7 +232,14 @@ pub fn export(projects: &[PathBuf], out: &Path, opts: &ExportOptions, progress: 
             .map(|j| split::SplitFrame {
                 sequence: j.seq,
                 index: j.frame.index,
-                key_frames: j.frame.planes.quality.source_key_frames.iter().filter_map(|s| j.project.scene.find(s)).collect(),
+                key_frames: j
+                    .frame
+                    .planes
+                    .quality
+                    .source_key_frames
+                    .iter()
+                    .filter_map(|s| j.project.scene.find(s))
+                    .collect(),
             })
             .collect();
         let units = split::units(&frames, opts.split_per_frame);
@@ -242,9 +253,13 @@ pub fn export(projects: &[PathBuf], out: &Path, opts: &ExportOptions, progress: 
 
     progress.start(jobs.len() as u64, opts.format.name());
     let per_frame: Vec<FrameOut> = match opts.format {
-        Format::PlaneRecover => run(&jobs, progress, |j| planerecover_frame(&dir, j, opts, size.unwrap_or(Size::new(192, 320))))?,
+        Format::PlaneRecover => {
+            run(&jobs, progress, |j| planerecover_frame(&dir, j, opts, size.unwrap_or(Size::new(192, 320))))?
+        }
         Format::PlaneRcnn => planercnn::export(&dir, &jobs, opts, size.unwrap_or(Size::new(480, 640)), progress)?,
-        Format::PlaneAe => run(&jobs, progress, |j| planeae::write_frame(&dir, j, opts, size.unwrap_or(Size::new(192, 256))))?,
+        Format::PlaneAe => {
+            run(&jobs, progress, |j| planeae::write_frame(&dir, j, opts, size.unwrap_or(Size::new(192, 256))))?
+        }
         Format::LabelMe => run(&jobs, progress, |j| labelme::write_frame(&dir, j, size, opts))?,
         Format::Coco => coco::export(&dir, &jobs, size, opts, progress)?,
     };
@@ -319,7 +334,8 @@ fn planerecover_frame(dir: &OutDir, j: &Job<'_>, opts: &ExportOptions, size: Siz
     dir.write(&format!("{base}_depth.png"), &planerecover::depth_png(&cm, size.width, size.height)?)?;
     dir.write(&format!("{base}_label.png"), &planerecover::gray_png(&planerecover::planar_mask(&s.labels))?)?;
     dir.write(&format!("{base}_cam.txt"), planerecover::cam_txt(&s.k).as_bytes())?;
-    let mut out = FrameOut { depth: stats, no_depth: s.no_depth_map, planes: s.planes.labels.len() as u64, ..Default::default() };
+    let mut out =
+        FrameOut { depth: stats, no_depth: s.no_depth_map, planes: s.planes.labels.len() as u64, ..Default::default() };
     if j.test {
         let eval_size = opts.eval_size.unwrap_or(size);
         let e = if eval_size == size {

@@ -31,8 +31,7 @@ impl OutDir {
         if root.exists() && !root.is_dir() {
             return Err(Error::Invalid(format!("{} exists and is not a folder", root.display())));
         }
-        let non_empty = root.is_dir()
-            && std::fs::read_dir(root).map_err(|e| Error::io(root, e))?.next().is_some();
+        let non_empty = root.is_dir() && std::fs::read_dir(root).map_err(|e| Error::io(root, e))?.next().is_some();
         if non_empty && !overwrite {
             return Err(Error::Invalid(format!(
                 "{} is not empty; pass --overwrite to replace the export in it",
@@ -62,7 +61,8 @@ impl OutDir {
     }
 
     pub fn write_json<T: Serialize>(&self, rel: &str, value: &T) -> Result<()> {
-        let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| Error::format(self.root.join(rel), e.to_string()))?;
+        let mut bytes =
+            serde_json::to_vec_pretty(value).map_err(|e| Error::format(self.root.join(rel), e.to_string()))?;
         bytes.push(b'\n');
         self.write(rel, &bytes)
     }

@@ -57,10 +57,11 @@ pub(crate) fn write_frame(dir: &OutDir, j: &Job<'_>, opts: &ExportOptions, size:
         .collect();
     let depth = s.depth.clone().unwrap_or_else(|| vec![0.0; h * w]);
     let (fx, fy, cx, cy) = s.k.integer_grid();
-    let info: Vec<f32> = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, w as f64, h as f64, 1000.0, 0.0]
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
+    let info: Vec<f32> =
+        [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, w as f64, h as f64, 1000.0, 0.0]
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
     let split = if j.test { "val" } else { "train" };
     let name = file_name(j);
     let members = [
@@ -77,7 +78,13 @@ pub(crate) fn write_frame(dir: &OutDir, j: &Job<'_>, opts: &ExportOptions, size:
     ];
     dir.write(&format!("{split}/{name}"), &npy::npz(&members)?)?;
     let stats = super::planerecover::depth_to_cm(&depth).1;
-    Ok(FrameOut { depth: stats, no_depth: s.no_depth_map, planes: recs.len() as u64, over_cap: over, ..Default::default() })
+    Ok(FrameOut {
+        depth: stats,
+        no_depth: s.no_depth_map,
+        planes: recs.len() as u64,
+        over_cap: over,
+        ..Default::default()
+    })
 }
 
 pub(crate) fn write_lists(dir: &OutDir, jobs: &[Job<'_>]) -> Result<()> {

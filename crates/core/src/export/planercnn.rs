@@ -73,12 +73,11 @@ pub(crate) fn export(
             }
         }
     }
-    let index: BTreeMap<usize, BTreeMap<u32, u32>> = ids
-        .iter()
-        .map(|(s, m)| (*s, m.keys().enumerate().map(|(i, id)| (*id, i as u32)).collect()))
-        .collect();
+    let index: BTreeMap<usize, BTreeMap<u32, u32>> =
+        ids.iter().map(|(s, m)| (*s, m.keys().enumerate().map(|(i, id)| (*id, i as u32)).collect())).collect();
     let outs = super::run(jobs, progress, |j| {
-        let s = sample::sample_frame(j.project, j.frame, size, opts.fit, Want { image: true, depth: Some(opts.depth) })?;
+        let s =
+            sample::sample_frame(j.project, j.frame, size, opts.fit, Want { image: true, depth: Some(opts.depth) })?;
         let scene = scene_name(j.seq);
         let i = j.ordinal;
         let img = s.image.as_ref().ok_or_else(|| Error::Invalid("image not resampled".into()))?;
@@ -124,7 +123,8 @@ pub(crate) fn export(
             by_label[l.label as usize] = idx.get(&l.plane_id).copied();
         }
         let rgb: Vec<u8> = s.labels.as_raw().iter().flat_map(|&v| seg_colour(by_label[v as usize])).collect();
-        let seg = image::RgbImage::from_raw(size.width, size.height, rgb).ok_or_else(|| Error::Invalid("seg size".into()))?;
+        let seg =
+            image::RgbImage::from_raw(size.width, size.height, rgb).ok_or_else(|| Error::Invalid("seg size".into()))?;
         dir.write(&format!("scans/{scene}/annotation/segmentation/{i}.png"), &super::planerecover::rgb_png(&seg)?)?;
         Ok(FrameOut {
             depth: stats,
@@ -138,10 +138,17 @@ pub(crate) fn export(
     let scenes: BTreeSet<usize> = jobs.iter().map(|j| j.seq).collect();
     for &seq in &scenes {
         let scene = scene_name(seq);
-        let ks: Vec<&Intrinsics> =
-            jobs.iter().zip(&outs).filter(|(j, _)| j.seq == seq).filter_map(|(_, o)| o.camera.as_ref().map(|c| &c.2)).collect();
+        let ks: Vec<&Intrinsics> = jobs
+            .iter()
+            .zip(&outs)
+            .filter(|(j, _)| j.seq == seq)
+            .filter_map(|(_, o)| o.camera.as_ref().map(|c| &c.2))
+            .collect();
         let k = ks[0];
-        if ks.iter().any(|o| (o.fx - k.fx).abs() + (o.fy - k.fy).abs() + (o.cx - k.cx).abs() + (o.cy - k.cy).abs() > 1e-6) {
+        if ks
+            .iter()
+            .any(|o| (o.fx - k.fx).abs() + (o.fy - k.fy).abs() + (o.cx - k.cx).abs() + (o.cy - k.cy).abs() > 1e-6)
+        {
             return Err(Error::Invalid(format!(
                 "sequence {seq:02}: frames have different intrinsics; PlaneRCNN's layout has one camera per scene"
             )));

@@ -22,12 +22,21 @@ pub struct PreviewOptions {
     pub sheet_columns: u32,
     /// At most this many frames on the contact sheet (spread over the sequence).
     pub sheet_frames: usize,
+    /// Not part of the manifest: a re-run with it writes the same bytes.
+    #[serde(skip)]
     pub overwrite: bool,
 }
 
 impl Default for PreviewOptions {
     fn default() -> Self {
-        PreviewOptions { panel_width: 400, depth_near: 1.0, depth_far: 80.0, sheet_columns: 4, sheet_frames: 24, overwrite: false }
+        PreviewOptions {
+            panel_width: 400,
+            depth_near: 1.0,
+            depth_far: 80.0,
+            sheet_columns: 4,
+            sheet_frames: 24,
+            overwrite: false,
+        }
     }
 }
 
@@ -51,8 +60,9 @@ pub fn side_by_side(p: &Propagated, f: &PropagatedFrame, opts: &PreviewOptions) 
     let img = p.image(f)?;
     let small = area_resize(&img, [0.0, 0.0, img.width() as f64, img.height() as f64], size);
     let labels_full = p.labels(f)?;
-    let labels = GrayImage::from_raw(pw, ph, rs.nearest(labels_full.as_raw(), labels_full.width(), labels_full.height(), 0))
-        .ok_or_else(|| Error::Invalid("label buffer".into()))?;
+    let labels =
+        GrayImage::from_raw(pw, ph, rs.nearest(labels_full.as_raw(), labels_full.width(), labels_full.height(), 0))
+            .ok_or_else(|| Error::Invalid("label buffer".into()))?;
     let mut colour_of = [None; 256];
     for l in &f.planes.labels {
         colour_of[l.label as usize] = Some(plane_colour(l.plane_id));
@@ -62,7 +72,8 @@ pub fn side_by_side(p: &Propagated, f: &PropagatedFrame, opts: &PreviewOptions) 
         for x in 0..pw {
             let v = labels.get_pixel(x, y).0[0];
             let base = small.get_pixel(x, y).0;
-            let edge = (x + 1 < pw && labels.get_pixel(x + 1, y).0[0] != v) || (y + 1 < ph && labels.get_pixel(x, y + 1).0[0] != v);
+            let edge = (x + 1 < pw && labels.get_pixel(x + 1, y).0[0] != v)
+                || (y + 1 < ph && labels.get_pixel(x, y + 1).0[0] != v);
             let px = match colour_of[v as usize] {
                 _ if edge => [20, 20, 20],
                 Some(c) => [0, 1, 2].map(|i| (0.3 * base[i] as f64 + 0.7 * c[i] as f64) as u8),
@@ -111,7 +122,8 @@ pub fn preview(project: &Path, out: &Path, opts: &PreviewOptions, progress: &dyn
         })
         .collect::<Result<_>>()?;
     progress.finish();
-    let thumbs: Vec<(usize, RgbImage)> = thumbs.into_iter().enumerate().filter_map(|(i, t)| t.map(|t| (i, t))).collect();
+    let thumbs: Vec<(usize, RgbImage)> =
+        thumbs.into_iter().enumerate().filter_map(|(i, t)| t.map(|t| (i, t))).collect();
     if let Some((_, first)) = thumbs.first() {
         let cols = opts.sheet_columns.max(1);
         let rows = (thumbs.len() as u32).div_ceil(cols);
@@ -208,7 +220,12 @@ fn plot_svg(p: &Propagated) -> String {
     let px = |x: f64| l + (x - x0) / (x1 - x0) * (w - l - r);
     let py = |v: f64| t + (1.0 - v.clamp(0.0, 1.0)) * (h - t - b);
     let mut s = format!("<h2>Quality over the sequence</h2>\n<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-size=\"11\">\n");
-    let _ = writeln!(s, "<rect x=\"{l}\" y=\"{t}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#999\"/>", w - l - r, h - t - b);
+    let _ = writeln!(
+        s,
+        "<rect x=\"{l}\" y=\"{t}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#999\"/>",
+        w - l - r,
+        h - t - b
+    );
     for k in 0..=4 {
         let v = k as f64 / 4.0;
         let _ = writeln!(
@@ -229,23 +246,38 @@ fn plot_svg(p: &Propagated) -> String {
         let x = x0 + (x1 - x0) * k as f64 / ticks as f64;
         let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>", px(x), h - b + 14.0, x.round());
     }
-    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">frame index</text>", (l + w - r) / 2.0, h - 4.0);
+    let _ =
+        writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">frame index</text>", (l + w - r) / 2.0, h - 4.0);
     let series: [(&str, &str, Box<dyn Fn(&PropagatedFrame) -> Option<f64>>); 4] = [
         ("planar fraction", "#1f77b4", Box::new(|f| Some(f.planes.quality.planar_fraction))),
         ("depth-consistent", "#2ca02c", Box::new(|f| Some(f.planes.quality.depth_consistent_fraction))),
         ("mean coverage", "#ff7f0e", Box::new(|f| mean_coverage(&f.planes.quality))),
-        ("residual (right axis, m)", "#d62728", Box::new(move |f| Some(f.planes.quality.mean_abs_residual_m / res_max))),
+        (
+            "residual (right axis, m)",
+            "#d62728",
+            Box::new(move |f| Some(f.planes.quality.mean_abs_residual_m / res_max)),
+        ),
     ];
     let mut legend = String::from("<p class=\"legend\">");
     for (name, colour, get) in &series {
         let pts: Vec<String> =
             p.frames.iter().filter_map(|f| get(f).map(|v| format!("{:.1},{:.1}", px(f.index as f64), py(v)))).collect();
         let dash = if name.starts_with("residual") { " stroke-dasharray=\"4 3\"" } else { "" };
-        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\"{dash} points=\"{}\"/>", pts.join(" "));
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\"{dash} points=\"{}\"/>",
+            pts.join(" ")
+        );
         let _ = write!(legend, "<span style=\"color:{colour}\">&#9644; {name}</span>");
     }
     for f in p.frames.iter().filter(|f| f.planes.quality.review) {
-        let _ = writeln!(s, "<rect x=\"{:.1}\" y=\"{}\" width=\"3\" height=\"8\" fill=\"#d00\"><title>{} flagged</title></rect>", px(f.index as f64) - 1.5, t + 2.0, esc(&f.stem));
+        let _ = writeln!(
+            s,
+            "<rect x=\"{:.1}\" y=\"{}\" width=\"3\" height=\"8\" fill=\"#d00\"><title>{} flagged</title></rect>",
+            px(f.index as f64) - 1.5,
+            t + 2.0,
+            esc(&f.stem)
+        );
     }
     legend.push_str("<span style=\"color:#d00\">&#9646; review flag</span></p>\n");
     s.push_str("</svg>\n");

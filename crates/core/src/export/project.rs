@@ -166,7 +166,14 @@ impl Propagated {
         if (img.width() as u64, img.height() as u64) != (cam.width, cam.height) {
             return Err(Error::format(
                 &path,
-                format!("is {}×{} but its camera {} is {}×{}", img.width(), img.height(), cam.id, cam.width, cam.height),
+                format!(
+                    "is {}×{} but its camera {} is {}×{}",
+                    img.width(),
+                    img.height(),
+                    cam.id,
+                    cam.width,
+                    cam.height
+                ),
             ));
         }
         Ok(img)
@@ -209,7 +216,10 @@ pub fn resolve_scale(settings: &Settings, scene: &Scene) -> Result<(f64, String)
     }
     Err(Error::format(
         &cfg,
-        format!("[scale] {how} is set but no resolved scale was found ({} is missing); run propagation", record.display()),
+        format!(
+            "[scale] {how} is set but no resolved scale was found ({} is missing); run propagation",
+            record.display()
+        ),
     ))
 }
 
@@ -222,7 +232,9 @@ fn scale_from_records(settings: &Settings, scene: &Scene) -> Option<f64> {
         let metric = Pose::from_qt([q[0], q[1], q[2], q[3]], [q[4], q[5], q[6]]).center().coords;
         Some((f.cam_from_world.center().coords, metric))
     };
-    let (a, b) = (read(0)?, read(scene.len().checked_sub(1)?)?);
+    // The first and last frames with a metric pose: the longest baseline.
+    let a = (0..scene.len()).find_map(read)?;
+    let b = (0..scene.len()).rev().find_map(read)?;
     let model = (a.0 - b.0).norm();
     let metric = (a.1 - b.1).norm();
     (model > 1e-9 && metric > 0.0).then(|| metric / model)
@@ -243,7 +255,10 @@ fn check_planes(p: &FramePlanes, path: &Path, scene: &Scene, index: usize) -> Re
         }
         let n = Vector3::from(l.n_cam);
         if !(n.norm() > 0.5) || !l.d_cam.is_finite() || !(Vector3::from(l.n_world).norm() > 0.5) {
-            return Err(Error::format(path, format!("labels[{i}] (label {}): plane is not a unit normal and offset", l.label)));
+            return Err(Error::format(
+                path,
+                format!("labels[{i}] (label {}): plane is not a unit normal and offset", l.label),
+            ));
         }
     }
     Ok(())

@@ -64,8 +64,14 @@ pub fn render(mesh: &Mesh, view: &View) -> RgbImage {
         });
         let px = col.map(|c| (c * shade).round().clamp(0.0, 255.0) as u8);
         let s = v.map(|p| (f * p.x / p.z + w as f64 / 2.0, f * p.y / p.z + h as f64 / 2.0, p.z));
-        let (x0, x1) = (s.iter().map(|q| q.0).fold(f64::INFINITY, f64::min), s.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max));
-        let (y0, y1) = (s.iter().map(|q| q.1).fold(f64::INFINITY, f64::min), s.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max));
+        let (x0, x1) = (
+            s.iter().map(|q| q.0).fold(f64::INFINITY, f64::min),
+            s.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max),
+        );
+        let (y0, y1) = (
+            s.iter().map(|q| q.1).fold(f64::INFINITY, f64::min),
+            s.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max),
+        );
         let (cx0, cx1) = ((x0.floor().max(0.0)) as usize, (x1.ceil().min(w as f64)) as usize);
         let (cy0, cy1) = ((y0.floor().max(0.0)) as usize, (y1.ceil().min(h as f64)) as usize);
         let area = (s[1].0 - s[0].0) * (s[2].1 - s[0].1) - (s[2].0 - s[0].0) * (s[1].1 - s[0].1);

@@ -128,7 +128,11 @@ pub fn relabel_contiguous(labels: &GrayImage, planes: &FramePlanes) -> (GrayImag
         map[l.label as usize] = (i + 1) as u8;
         l.label = (i + 1) as u32;
     }
-    let img = GrayImage::from_raw(labels.width(), labels.height(), labels.as_raw().iter().map(|&v| map[v as usize]).collect())
-        .expect("same size");
+    let img = GrayImage::from_raw(
+        labels.width(),
+        labels.height(),
+        labels.as_raw().iter().map(|&v| map[v as usize]).collect(),
+    )
+    .expect("same size");
     (img, out)
 }
