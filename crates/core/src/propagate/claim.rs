@@ -118,13 +118,15 @@ fn normal_ok(normals: Option<(&[f32], &[f32], &[f32])>, i: usize, n: &[f32; 3], 
     }
 }
 
-/// Claims every pixel of one target frame.
+/// Claims every pixel of one target frame. Pixels farther than `max_depth` (metres) stay
+/// unclaimed (the fit's rule, applied in every frame).
 pub fn claim_frame(
     maps: &FrameMaps,
     rays: &Rays,
     pose: &Pose,
     cands: &[Candidate<'_>],
     settings: &PropagateSettings,
+    max_depth: f64,
 ) -> Result<Claims> {
     let prepared = prepare(cands, pose, maps, settings)?;
     let (w, h) = (maps.width(), maps.height());
@@ -144,6 +146,7 @@ pub fn claim_frame(
     let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
     let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
     let fill = settings.fill_holes;
+    let zmax = max_depth as f32;
     let mut cursor = vec![0usize; k];
     let mut best = vec![f32::INFINITY; w];
     let mut best_lab = vec![0u8; w];
@@ -170,6 +173,9 @@ pub fn claim_frame(
                     }
                     let zp = -p.d / a;
                     let z = drow[c];
+                    if z > zmax || zp > zmax {
+                        continue;
+                    }
                     if z > 0.0 {
                         let tol = rel * z + abs;
                         if zp < near[c] {
@@ -223,10 +229,72 @@ pub fn claim_frame(
             }
         }
     }
+    if fill {
+        unfill_occluded(&mut out, &prepared[..k], maps, rays, settings);
+    }
     if settings.grow {
-        grow(&mut out, &prepared[..k], maps, rays, normals, settings);
+        grow(&mut out, &prepared[..k], maps, rays, normals, settings, zmax);
     }
     Ok(out)
+}
+
+/// How far (pixels) a filled hole looks for depth around it.
+const HOLE_LOOK: usize = 4;
+
+/// A hole filled by plane depth is only kept where nothing nearer is seen: when, looking left,
+/// right, up and down, the first pixel with depth in two or more directions lies in front of the
+/// plane by more than the tolerance, the hole is inside something in front of the plane (a tree
+/// with missing depth) and is unclaimed again.
+fn unfill_occluded(
+    out: &mut Claims,
+    prepared: &[Prepared],
+    maps: &FrameMaps,
+    rays: &Rays,
+    settings: &PropagateSettings,
+) {
+    let (w, h) = (out.width, out.height);
+    let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    let mut undo = Vec::new();
+    for r in 0..h {
+        let (xs, ys) = rays.row(r);
+        for c in 0..w {
+            let i = r * w + c;
+            let l = out.labels[i];
+            if l == 0 || depth[i] > 0.0 {
+                continue;
+            }
+            let p = &prepared[l as usize - 1];
+            let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+            let zp = -p.d / a;
+            let limit = zp - (rel * zp + abs);
+            let mut nearer = 0;
+            for (dr, dc) in [(0isize, -1isize), (0, 1), (-1, 0), (1, 0)] {
+                for step in 1..=HOLE_LOOK as isize {
+                    let (rr, cc) = (r as isize + dr * step, c as isize + dc * step);
+                    if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                        break;
+                    }
+                    let z = depth[rr as usize * w + cc as usize];
+                    if z > 0.0 {
+                        if z < limit {
+                            nearer += 1;
+                        }
+                        break;
+                    }
+                }
+            }
+            if nearer >= 2 {
+                undo.push(i);
+            }
+        }
+    }
+    for i in undo {
+        let k = out.labels[i] as usize - 1;
+        out.labels[i] = 0;
+        out.inside[k] -= 1;
+        out.filled[k] -= 1;
+    }
 }
 
 /// Spreads claims over connected unclaimed pixels with depth that lie on the claiming plane.
@@ -237,13 +305,14 @@ fn grow(
     rays: &Rays,
     normals: Option<(&[f32], &[f32], &[f32])>,
     settings: &PropagateSettings,
+    zmax: f32,
 ) {
     let (w, h) = (out.width, out.height);
     let depth = &maps.depth.0.data;
     let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
     let passes = |i: usize, k: usize| -> bool {
         let z = depth[i];
-        if !(z > 0.0) {
+        if !(z > 0.0 && z <= zmax) {
             return false;
         }
         let p = &prepared[k];
@@ -315,6 +384,7 @@ pub fn accumulate(
     pose: &Pose,
     cands: &[Candidate<'_>],
     settings: &PropagateSettings,
+    max_depth: f64,
     stride: usize,
     moments: &mut [Moments],
 ) -> Result<()> {
@@ -335,7 +405,7 @@ pub fn accumulate(
                 let c0 = (s.c0 as usize).div_ceil(stride) * stride;
                 for c in (c0..s.c1 as usize).step_by(stride) {
                     let z = depth[r * w + c];
-                    if !(z > 0.0) {
+                    if !(z > 0.0 && z as f64 <= max_depth) {
                         continue;
                     }
                     let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
@@ -359,8 +429,12 @@ pub fn accumulate(
             let z = depth[r * w + c] as f64;
             let x = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * z;
             let xw = world_from_cam.rotation * x + world_from_cam.translation;
-            let tol = settings.tolerance(z);
-            moments[j].add(&xw, 1.0 / (tol * tol));
+            moments[j].add(&xw, settings.point_weight(z));
+            if let Some((nx, ny, nz)) = normals {
+                let i = r * w + c;
+                let n = Vector3::new(nx[i] as f64, ny[i] as f64, nz[i] as f64);
+                moments[j].add_normal(&(world_from_cam.rotation * n), settings.normal_weight());
+            }
             best_lab[c] = usize::MAX;
             best[c] = f32::INFINITY;
         }

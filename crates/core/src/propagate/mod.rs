@@ -84,6 +84,9 @@ pub struct PropagateSettings {
     pub depth_abs_m: f64,
     /// Largest angle between a pixel's map normal and the plane normal, degrees. Default 30.
     pub normal_max_deg: f64,
+    /// Noise of a map normal, degrees: how much the normals weigh against the depths when a plane
+    /// is fitted to its inliers (depth noise is taken as a third of the depth tolerance). Default 10.
+    pub normal_sigma_deg: f64,
     /// Estimate normals from depth when a workspace has no normal maps. Default true.
     pub normals_from_depth: bool,
     /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
@@ -130,6 +133,7 @@ impl Default for PropagateSettings {
             depth_rel: 0.03,
             depth_abs_m: 0.05,
             normal_max_deg: 30.0,
+            normal_sigma_deg: 10.0,
             normals_from_depth: true,
             fill_holes: true,
             grow: true,
@@ -155,6 +159,21 @@ impl PropagateSettings {
         self.depth_rel * z + self.depth_abs_m
     }
 
+    /// Weight (1/variance) of a point at depth `z` in a plane fit: depth noise is taken as a third
+    /// of the tolerance.
+    #[inline]
+    pub fn point_weight(&self, z: f64) -> f64 {
+        let sigma = self.tolerance(z) / 3.0;
+        1.0 / (sigma * sigma)
+    }
+
+    /// Weight (1/variance, rad⁻²) of a map normal in a plane fit.
+    #[inline]
+    pub fn normal_weight(&self) -> f64 {
+        let s = self.normal_sigma_deg.to_radians();
+        1.0 / (s * s)
+    }
+
     /// Checks the values that would make propagation meaningless.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |what: &str| Err(crate::Error::Invalid(format!("[propagate] {what}")));
@@ -163,6 +182,9 @@ impl PropagateSettings {
         }
         if !(self.normal_max_deg > 0.0 && self.normal_max_deg <= 180.0) {
             return bad("normal_max_deg must be in (0, 180]");
+        }
+        if !(self.normal_sigma_deg > 0.0) {
+            return bad("normal_sigma_deg must be > 0");
         }
         if !(self.grow_m >= 0.0) || !(self.near_m > 0.0) {
             return bad("grow_m must be ≥ 0 and near_m > 0");

@@ -116,8 +116,9 @@ struct KeyPlane {
     fit: KeyFit,
 }
 
-/// Back-projects a frame's depth under a mask and adds the pixels within `tol` of a camera-frame
-/// plane to world-frame moments, weighted by 1/tolerance² (depth noise grows with distance).
+/// Back-projects a frame's depth under a mask and adds the pixels within the depth tolerance of a
+/// camera-frame plane (and their map normals) to world-frame moments.
+#[allow(clippy::too_many_arguments)]
 pub fn accumulate_inliers(
     mask: &Mask,
     maps: &FrameMaps,
@@ -129,6 +130,7 @@ pub fn accumulate_inliers(
     moments: &mut Moments,
 ) {
     let (w, h) = (maps.width(), maps.height());
+    let vn = settings.normal_weight();
     for r in 0..h.min(mask.height) {
         for c in 0..w.min(mask.width) {
             if !mask.get(r, c) {
@@ -139,10 +141,14 @@ pub fn accumulate_inliers(
                 continue;
             }
             let x = rays.ray(r, c) * z;
-            let tol = settings.tolerance(z);
-            if plane_cam.signed_distance(&x.into()).abs() <= tol {
+            if plane_cam.signed_distance(&x.into()).abs() <= settings.tolerance(z) {
                 let xw = world_from_cam.rotation * x + world_from_cam.translation;
-                moments.add(&xw, 1.0 / (tol * tol));
+                moments.add(&xw, settings.point_weight(z));
+                if let Some(nm) = &maps.normals {
+                    let n = nm.normal(r, c);
+                    let n = Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
+                    moments.add_normal(&(world_from_cam.rotation * n), vn);
+                }
             }
         }
     }
@@ -158,7 +164,7 @@ fn fit_key_frame(
     let info = &source.frames()[key.frame];
     let mut msgs = Vec::new();
     let msg = |m: String| FrameMessage::for_frame(key.frame, &info.name, m);
-    let maps = match source.load(key.frame, false) {
+    let maps = match super::source::load_frame(source, key.frame, false, settings.normals_from_depth) {
         Ok(Some(m)) => m,
         Ok(None) => {
             msgs.push(msg(format!("key frame has no depth map; its labels ({}) are not used", key.path.display())));
@@ -210,20 +216,17 @@ fn fit_key_frame(
             }
         };
         let plane_cam = fitted.plane_cam.facing_origin();
-        let lift = |polys: &[Vec<[f64; 2]>]| -> Result<Vec<Vec<Vector3<f64>>>> {
-            let mut v = Vec::new();
-            for p in polys {
-                let scaled: Vec<[f64; 2]> = p.iter().map(|q| [q[0] * sx, q[1] * sy]).collect();
-                let lifted = extent::lift_polygon(&scaled, &maps.camera, &plane_cam, fit.max_depth_m)?;
-                if lifted.len() >= 3 {
-                    v.push(lifted.iter().map(|x| world_from_cam.rotation * x + world_from_cam.translation).collect());
-                }
-            }
-            Ok(v)
-        };
-        let part = match (lift(&lp.regions), lift(&lp.holes)) {
-            (Ok(regions), Ok(holes)) => ExtentPart { key_frame: key.frame, regions, holes },
-            (Err(e), _) | (_, Err(e)) => {
+        let part = match lift_part(
+            &lp,
+            key.frame,
+            (sx, sy),
+            &maps.camera,
+            &info.cam_from_world,
+            &plane_cam,
+            fit.max_depth_m,
+        ) {
+            Ok(p) => p,
+            Err(e) => {
                 msgs.push(msg(format!("plane {}: {e}; dropped", lp.plane_id)));
                 entry.planes.push((lp, None));
                 continue;
@@ -261,6 +264,60 @@ fn fit_key_frame(
         entry.planes.push((lp, Some(usize::MAX))); // resolved after merging
     }
     (Some((entry, out)), msgs)
+}
+
+/// A labelled plane's polygons (label-image coordinates, scaled by `scale` to the map) lifted onto
+/// `plane_cam` in the key camera and moved into the world frame.
+fn lift_part(
+    lp: &LabelledPlane,
+    key_frame: usize,
+    scale: (f64, f64),
+    camera: &Camera,
+    cam_from_world: &Pose,
+    plane_cam: &Plane,
+    max_depth: f64,
+) -> Result<ExtentPart> {
+    let world_from_cam = cam_from_world.inverse();
+    let lift = |polys: &[Vec<[f64; 2]>]| -> Result<Vec<Vec<Vector3<f64>>>> {
+        let mut v = Vec::new();
+        for p in polys {
+            let scaled: Vec<[f64; 2]> = p.iter().map(|q| [q[0] * scale.0, q[1] * scale.1]).collect();
+            let lifted = extent::lift_polygon(&scaled, camera, plane_cam, max_depth)?;
+            if lifted.len() >= 3 {
+                v.push(lifted.iter().map(|x| world_from_cam.rotation * x + world_from_cam.translation).collect());
+            }
+        }
+        Ok(v)
+    };
+    Ok(ExtentPart { key_frame, regions: lift(&lp.regions)?, holes: lift(&lp.holes)? })
+}
+
+/// Lifts every plane's key-frame polygons again onto its current plane (after the plane was
+/// refitted), so that extents lie exactly on the planes they bound.
+pub fn relift(map: &mut PlaneMap, poses: &[Pose], max_depth: f64) {
+    for p in map.planes.iter_mut() {
+        let mut parts = Vec::new();
+        for key in map.keys.iter().filter(|k| p.key_frames.contains(&k.frame)) {
+            let pose = &poses[key.frame];
+            let plane_cam = p.plane.to_cam(pose).facing_origin();
+            let scale =
+                (key.camera.width as f64 / key.image_width as f64, key.camera.height as f64 / key.image_height as f64);
+            for (lp, idx) in &key.planes {
+                if lp.plane_id != p.id && !p.aliases.contains(&lp.plane_id) || idx.is_none() {
+                    continue;
+                }
+                match lift_part(lp, key.frame, scale, &key.camera, pose, &plane_cam, max_depth) {
+                    Ok(part) if !part.regions.is_empty() => parts.push(part),
+                    _ => {}
+                }
+            }
+        }
+        // Keep the old extent when the new plane no longer meets the key rays in front.
+        if !parts.is_empty() {
+            p.extent = parts;
+        }
+        p.update_frame();
+    }
 }
 
 /// Angle between two planes' normals (orientation ignored), degrees.
@@ -419,7 +476,10 @@ pub fn build(
         }
     }
     entries.sort_by_key(|e| e.frame);
-    (PlaneMap { planes, keys: entries }, messages)
+    let mut map = PlaneMap { planes, keys: entries };
+    let poses: Vec<Pose> = frames.iter().map(|f| f.cam_from_world).collect();
+    relift(&mut map, &poses, fit.max_depth_m);
+    (map, messages)
 }
 
 fn sum_fits<'a>(fits: impl Iterator<Item = &'a KeyFit>) -> KeyFit {

@@ -10,7 +10,7 @@ use super::rays::{RayCache, Rays};
 use super::source::{FrameMaps, FrameSource};
 use super::{Method, PropagateSettings};
 use crate::error::Result;
-use crate::fit::{normals_from_depth, FitSettings};
+use crate::fit::FitSettings;
 use crate::labels::raster::rasterise;
 use crate::plane::Plane;
 use crate::sink::{FrameResult, Sink};
@@ -148,11 +148,7 @@ fn load_maps(
     second: bool,
     settings: &PropagateSettings,
 ) -> Result<Option<FrameMaps>> {
-    let Some(mut maps) = source.load(frame, second)? else { return Ok(None) };
-    if maps.normals.is_none() && settings.normals_from_depth {
-        maps.normals = Some(normals_from_depth(&maps.depth, &maps.camera));
-    }
-    Ok(Some(maps))
+    super::source::load_frame(source, frame, second, settings.normals_from_depth)
 }
 
 /// Fits the key frames, refines, and writes every scheduled frame into `sink`.
@@ -179,7 +175,7 @@ pub fn propagate(
     };
     if settings.refine && settings.method == Method::Claim && !map.planes.is_empty() {
         progress(Progress::Stage { name: "refine", total: plans.len() });
-        refine(source, &mut map, &plans, settings, &rays, &note, progress);
+        refine(source, &mut map, &plans, settings, fit.max_depth_m, &rays, &note, progress);
     }
     progress(Progress::Stage { name: "frames", total: plans.len() });
     let written = std::sync::atomic::AtomicUsize::new(0);
@@ -209,7 +205,7 @@ pub fn propagate(
                 let res = if plan.is_key {
                     key_frame_answer(source, &map, plan, fit, settings, &rays)
                 } else {
-                    claim_answer(source, &map, plan, settings, &rays, &note)
+                    claim_answer(source, &map, plan, fit, settings, &rays, &note)
                 };
                 finish(res, plan);
             });
@@ -268,6 +264,7 @@ fn refine(
     map: &mut PlaneMap,
     plans: &[TargetPlan],
     settings: &PropagateSettings,
+    max_depth: f64,
     rays: &RayCache,
     note: &(dyn Fn(FrameMessage) + Sync),
     progress: &(dyn Fn(Progress) + Sync),
@@ -291,6 +288,7 @@ fn refine(
                             &info.cam_from_world,
                             &cands,
                             settings,
+                            max_depth,
                             settings.refine_stride,
                             &mut local,
                         ) {
@@ -330,8 +328,9 @@ fn refine(
             continue;
         }
         rec.plane = p;
-        rec.update_frame();
     }
+    let poses: Vec<_> = source.frames().iter().map(|f| f.cam_from_world).collect();
+    plane_map::relift(map, &poses, max_depth);
 }
 
 fn provenance(source: &dyn FrameSource, plan: &TargetPlan) -> Provenance {
@@ -345,6 +344,7 @@ fn claim_answer(
     source: &dyn FrameSource,
     map: &PlaneMap,
     plan: &TargetPlan,
+    fit: &FitSettings,
     settings: &PropagateSettings,
     rays: &RayCache,
     note: &(dyn Fn(FrameMessage) + Sync),
@@ -361,7 +361,7 @@ fn claim_answer(
         ));
         cands.truncate(255);
     }
-    let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, settings)?;
+    let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, settings, fit.max_depth_m)?;
     let answers: Vec<Answer> = cands
         .iter()
         .enumerate()

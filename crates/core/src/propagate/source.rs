@@ -106,6 +106,21 @@ impl FrameSource for SceneSource<'_> {
     }
 }
 
+/// Loads a frame's maps through `source`, estimating normals from the depth when the workspace has
+/// none and `estimate_normals` is set.
+pub fn load_frame(
+    source: &dyn FrameSource,
+    index: usize,
+    second_depth: bool,
+    estimate_normals: bool,
+) -> Result<Option<FrameMaps>> {
+    let Some(mut maps) = source.load(index, second_depth)? else { return Ok(None) };
+    if maps.normals.is_none() && estimate_normals {
+        maps.normals = Some(crate::fit::normals_from_depth(&maps.depth, &maps.camera));
+    }
+    Ok(Some(maps))
+}
+
 /// Model units → metres, in place; invalid values become 0.
 pub fn scale_depth(depth: &mut DepthMap, metres_per_unit: f64) {
     let s = metres_per_unit as f32;
