@@ -1,12 +1,15 @@
 //! `planeforge.toml` and command-line flags, resolved once into the struct the program runs on.
 //! Every key has a documented default; relative paths resolve against the project folder.
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::scene::{Scene, SceneOptions};
+use planeforge_colmap::MapKind;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::fmt::Write as _;
+use std::path::{Component, Path, PathBuf};
 
 pub const CONFIG_FILE: &str = "planeforge.toml";
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorkspaceSettings {
     /// COLMAP workspace (relative to the project folder). Default "colmap".
@@ -26,7 +29,7 @@ impl Default for WorkspaceSettings {
 }
 
 /// How model units become metres. Exactly one of the three may be set.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScaleSettings {
     /// Metres per model unit.
@@ -50,13 +53,42 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// Default settings for a project folder (not written until `save`).
+    pub fn for_project(project_dir: &Path) -> Settings {
+        Settings { project_dir: project_dir.to_path_buf(), ..Settings::default() }
+    }
     /// Reads `PROJECT/planeforge.toml`.
     pub fn load(project_dir: &Path) -> Result<Settings> {
-        todo!("{}", project_dir.display())
+        let path = project_dir.join(CONFIG_FILE);
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let mut settings: Settings = toml::from_str(&text).map_err(|e| {
+            let msg = e.message().trim_end().to_string();
+            match e.span() {
+                Some(span) => {
+                    let (line, col) = line_col(&text, span.start);
+                    Error::format(&path, format!("line {line} column {col}: {msg}"))
+                }
+                None => Error::format(&path, msg),
+            }
+        })?;
+        settings.project_dir = project_dir.to_path_buf();
+        if let Err(problem) = settings.check() {
+            let at = line_of_key(&text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default();
+            return Err(Error::format(&path, format!("{at}{}", problem.msg)));
+        }
+        Ok(settings)
     }
     /// Writes `PROJECT/planeforge.toml` atomically, with a comment on every key.
     pub fn save(&self) -> Result<()> {
-        todo!()
+        let path = self.config_path();
+        if let Err(problem) = self.check() {
+            return Err(Error::format(&path, problem.msg));
+        }
+        let text = self.to_toml().map_err(|msg| Error::format(&path, msg))?;
+        crate::atomic::write_atomic(&path, text.as_bytes())
+    }
+    pub fn config_path(&self) -> PathBuf {
+        self.project_dir.join(CONFIG_FILE)
     }
     pub fn workspace_path(&self) -> PathBuf {
         self.project_dir.join(&self.workspace.path)
@@ -66,5 +98,360 @@ impl Settings {
     }
     pub fn out_dir(&self) -> PathBuf {
         self.project_dir.join("out")
+    }
+    /// The timestamps file, resolved against the project folder.
+    pub fn timestamps_path(&self) -> Option<PathBuf> {
+        self.workspace.timestamps.as_ref().map(|p| self.project_dir.join(p))
+    }
+    /// The metric poses of `[scale] poses`, resolved against the project folder.
+    pub fn poses_path(&self) -> Option<PathBuf> {
+        self.scale.poses.as_ref().map(|p| self.project_dir.join(p))
+    }
+    /// The sub-model name, None when unset or empty.
+    pub fn model(&self) -> Option<&str> {
+        self.workspace.model.as_deref().filter(|m| !m.is_empty())
+    }
+    pub fn depth_kind(&self) -> Result<MapKind> {
+        parse_depth_kind(&self.workspace.depth).map_err(|msg| Error::format(self.config_path(), msg))
+    }
+    /// Opens the project's scene. The scale is `[scale] factor` when set; with `camera_height` or
+    /// `poses` it stays 1.0 here, because those need fitted planes or an alignment computed later.
+    pub fn open_scene(&self) -> Result<Scene> {
+        let options = SceneOptions {
+            model: self.model().map(str::to_string),
+            depth_kind: Some(self.depth_kind()?),
+            timestamps: self.timestamps_path(),
+            scale: self.scale.factor,
+        };
+        Scene::open(&self.workspace_path(), &options)
+    }
+
+    fn check(&self) -> std::result::Result<(), Problem> {
+        if let Err(msg) = parse_depth_kind(&self.workspace.depth) {
+            return Err(Problem { table: "workspace", key: "depth", msg });
+        }
+        if self.workspace.path.as_os_str().is_empty() {
+            return Err(Problem { table: "workspace", key: "path", msg: "workspace.path is empty".into() });
+        }
+        let s = &self.scale;
+        let set: Vec<&'static str> =
+            [s.factor.map(|_| "factor"), s.camera_height.map(|_| "camera_height"), s.poses.as_ref().map(|_| "poses")]
+                .into_iter()
+                .flatten()
+                .collect();
+        if set.len() > 1 {
+            return Err(Problem {
+                table: "scale",
+                key: set[1],
+                msg: format!("[scale] sets {}: set at most one of factor, camera_height, poses", set.join(" and ")),
+            });
+        }
+        for (key, value) in [("factor", s.factor), ("camera_height", s.camera_height)] {
+            if let Some(v) = value {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(Problem {
+                        table: "scale",
+                        key,
+                        msg: format!("scale.{key} must be a positive number, found {v}"),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The commented file. Written by hand rather than by serde so every key carries its meaning
+    /// and default, and unset optional keys appear commented out.
+    fn to_toml(&self) -> std::result::Result<String, String> {
+        let w = &self.workspace;
+        let s = &self.scale;
+        let mut out = String::new();
+        out.push_str(
+            "# planeforge project settings. Relative paths resolve against this folder, so the project\n\
+             # can be moved together with its COLMAP workspace. A key left out takes its default.\n\n",
+        );
+        out.push_str("[workspace]\n");
+        out.push_str(
+            "# COLMAP workspace: a folder with images/ and sparse/ (a model directly, or sparse/0, sparse/1, ...),\n\
+             # optionally stereo/ with dense maps. Default \"colmap\".\n",
+        );
+        writeln!(out, "path = {}", toml_path(&w.path)?).ok();
+        out.push_str(
+            "# Sparse sub-model to use (sparse/<model>). Default: unset = the one with most registered images.\n",
+        );
+        opt_line(&mut out, "model", w.model.as_ref().filter(|m| !m.is_empty()).map(|m| toml_str(m)), "\"0\"");
+        out.push_str(
+            "# Dense maps to prefer: \"geometric\" (filtered, default) or \"photometric\"; the other kind is\n\
+             # used for frames that lack the preferred one.\n",
+        );
+        writeln!(out, "depth = {}", toml_str(&w.depth)).ok();
+        out.push_str(
+            "# File giving the frame order by time: a JSON list of numbers (indexed by numeric image names, or one\n\
+             # per image in name order), a JSON object name -> number, or `name timestamp` lines.\n\
+             # Default: unset = natural sort of image names (2.jpg before 10.jpg).\n",
+        );
+        opt_line(&mut out, "timestamps", w.timestamps.as_deref().map(toml_path).transpose()?, "\"timestamps.json\"");
+
+        out.push_str("\n[scale]\n");
+        out.push_str(
+            "# How model units become metres; set at most one of the three keys.\n\
+             # Default: none set = 1 model unit is taken as 1 metre (right for metric workspaces).\n",
+        );
+        out.push_str("# Metres per model unit.\n");
+        opt_line(&mut out, "factor", s.factor.map(toml_float), "1.0");
+        out.push_str("# Height of the camera above the road in metres; the road plane is fitted in the key frames.\n");
+        opt_line(&mut out, "camera_height", s.camera_height.map(toml_float), "1.6");
+        out.push_str(
+            "# COLMAP model folder with metric poses of the same images (scale from a similarity alignment).\n",
+        );
+        opt_line(&mut out, "poses", s.poses.as_deref().map(toml_path).transpose()?, "\"gt/sparse/0\"");
+
+        sub_table(
+            &mut out,
+            "fit",
+            "Plane fitting of labelled regions.",
+            &self.fit,
+            &crate::fit::FitSettings::default(),
+        )?;
+        sub_table(
+            &mut out,
+            "propagate",
+            "Propagation of key-frame planes to the other frames.",
+            &self.propagate,
+            &crate::propagate::PropagateSettings::default(),
+        )?;
+        Ok(out)
+    }
+}
+
+/// Path of `path` relative to `base` (both absolute), or None when they share nothing but the
+/// filesystem root: then an absolute path is the more robust thing to store.
+pub fn relative_to(path: &Path, base: &Path) -> Option<PathBuf> {
+    let p: Vec<Component> = path.components().collect();
+    let b: Vec<Component> = base.components().collect();
+    if !path.is_absolute() || !base.is_absolute() {
+        return None;
+    }
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let shares_only_root = p[..common].iter().all(|c| matches!(c, Component::RootDir | Component::Prefix(_)));
+    if shares_only_root {
+        return None;
+    }
+    let mut rel = PathBuf::new();
+    for c in &b[common..] {
+        match c {
+            Component::Normal(_) => rel.push(".."),
+            Component::CurDir => {}
+            _ => return None,
+        }
+    }
+    for c in &p[common..] {
+        rel.push(c.as_os_str());
+    }
+    if rel.as_os_str().is_empty() {
+        rel.push(".");
+    }
+    Some(rel)
+}
+
+pub fn parse_depth_kind(s: &str) -> std::result::Result<MapKind, String> {
+    match s {
+        "geometric" => Ok(MapKind::Geometric),
+        "photometric" => Ok(MapKind::Photometric),
+        other => Err(format!("depth must be \"geometric\" or \"photometric\", found {other:?}")),
+    }
+}
+
+struct Problem {
+    table: &'static str,
+    key: &'static str,
+    msg: String,
+}
+
+fn opt_line(out: &mut String, key: &str, value: Option<String>, example: &str) {
+    match value {
+        Some(v) => writeln!(out, "{key} = {v}").ok(),
+        None => writeln!(out, "# {key} = {example}").ok(),
+    };
+}
+
+fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+fn toml_float(v: f64) -> String {
+    toml::Value::Float(v).to_string()
+}
+
+fn toml_path(p: &Path) -> std::result::Result<String, String> {
+    p.to_str().map(toml_str).ok_or_else(|| format!("path {} is not valid UTF-8, which TOML cannot hold", p.display()))
+}
+
+/// A section owned by another module: keys rendered by serde, each preceded by its meaning (where
+/// known here) and its default.
+fn sub_table<T: Serialize>(
+    out: &mut String,
+    name: &str,
+    about: &str,
+    value: &T,
+    default: &T,
+) -> std::result::Result<(), String> {
+    let table = toml::Table::try_from(value).map_err(|e| format!("[{name}]: {e}"))?;
+    let defaults = toml::Table::try_from(default).map_err(|e| format!("[{name}]: {e}"))?;
+    writeln!(out, "\n# {about}").ok();
+    writeln!(out, "[{name}]").ok();
+    for (key, v) in &table {
+        let meaning = key_doc(name, key).map(|d| format!("{d} ")).unwrap_or_default();
+        match defaults.get(key) {
+            Some(d) => writeln!(out, "# {meaning}Default {}.", inline(d)).ok(),
+            None => writeln!(out, "# {meaning}Default: unset.").ok(),
+        };
+        writeln!(out, "{key} = {}", inline(v)).ok();
+    }
+    Ok(())
+}
+
+/// One-line TOML for a value (nested tables become inline tables).
+fn inline(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Table(t) => {
+            let parts: Vec<String> = t.iter().map(|(k, v)| format!("{k} = {}", inline(v))).collect();
+            format!("{{ {} }}", parts.join(", "))
+        }
+        toml::Value::Array(a) => {
+            let parts: Vec<String> = a.iter().map(inline).collect();
+            format!("[{}]", parts.join(", "))
+        }
+        other => other.to_string(),
+    }
+}
+
+/// Meanings of the keys of sections whose structs live elsewhere (`fit`, `propagate`).
+fn key_doc(table: &str, key: &str) -> Option<&'static str> {
+    Some(match (table, key) {
+        ("fit", "max_depth_m") => "Pixels farther than this (metres) are removed from a plane.",
+        ("fit", "min_kept_fraction") => "A plane keeping less than this fraction of its labelled area is dropped.",
+        ("fit", "threshold_rel") => {
+            "Inlier threshold relative to depth (distance <= threshold_rel*depth + threshold_abs_m)."
+        }
+        ("fit", "threshold_abs_m") => "Absolute part of the inlier threshold, metres.",
+        ("fit", "ransac_iterations") => "RANSAC iterations per plane.",
+        ("fit", "seed") => "Seed of the random generator (same seed, same planes).",
+        _ => return None,
+    })
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text.as_bytes()[..offset];
+    let line = before.iter().filter(|&&c| c == b'\n').count() + 1;
+    let col = offset - before.iter().rposition(|&c| c == b'\n').map(|i| i + 1).unwrap_or(0) + 1;
+    (line, col)
+}
+
+/// Line of `key = ...` inside `[table]`, for errors found after parsing.
+fn line_of_key(text: &str, table: &str, key: &str) -> Option<usize> {
+    let mut current = String::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            current = line.trim_start_matches('[').split(']').next().unwrap_or("").trim().to_string();
+            continue;
+        }
+        if current == table {
+            if let Some(rest) = line.strip_prefix(key) {
+                if rest.trim_start().starts_with('=') {
+                    return Some(i + 1);
+                }
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn project() -> tempfile::TempDir {
+        tempfile::tempdir().unwrap()
+    }
+
+    #[test]
+    fn save_then_load_gives_the_same_settings() {
+        let dir = project();
+        let mut s = Settings::for_project(dir.path());
+        s.workspace.path = PathBuf::from("../ws \"quoted\"");
+        s.workspace.model = Some("1".into());
+        s.workspace.depth = "photometric".into();
+        s.workspace.timestamps = Some(PathBuf::from("times.txt"));
+        s.scale.camera_height = Some(2.15);
+        s.fit.max_depth_m = 35.5;
+        s.save().unwrap();
+        let text = std::fs::read_to_string(dir.path().join(CONFIG_FILE)).unwrap();
+        let back = Settings::load(dir.path()).unwrap();
+        assert_eq!(back.workspace, s.workspace);
+        assert_eq!(back.scale, s.scale);
+        assert_eq!(back.fit.max_depth_m, 35.5);
+        assert_eq!(back.project_dir, dir.path());
+        // Every key line is preceded by a comment line.
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, l) in lines.iter().enumerate() {
+            if !l.starts_with('#') && !l.starts_with('[') && !l.is_empty() {
+                assert!(lines[i - 1].starts_with('#'), "key without comment: {l}\n{text}");
+            }
+        }
+        assert!(text.contains("# factor = 1.0"), "{text}");
+        assert!(text.contains("camera_height = 2.15"), "{text}");
+    }
+
+    #[test]
+    fn defaults_round_trip_and_paths_resolve_against_the_project() {
+        let dir = project();
+        let s = Settings::for_project(dir.path());
+        s.save().unwrap();
+        let back = Settings::load(dir.path()).unwrap();
+        assert_eq!(back.workspace, WorkspaceSettings::default());
+        assert_eq!(back.scale, ScaleSettings::default());
+        assert_eq!(back.workspace_path(), dir.path().join("colmap"));
+        assert_eq!(back.depth_kind().unwrap(), MapKind::Geometric);
+    }
+
+    #[test]
+    fn syntax_errors_name_file_and_line() {
+        let dir = project();
+        std::fs::write(dir.path().join(CONFIG_FILE), "[workspace]\npath = \"x\"\ndepth = geometric\n").unwrap();
+        let e = Settings::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains(CONFIG_FILE) && e.contains("line 3"), "{e}");
+        std::fs::write(dir.path().join(CONFIG_FILE), "[workspace]\npaht = \"x\"\n").unwrap();
+        let e = Settings::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("paht"), "{e}");
+    }
+
+    #[test]
+    fn only_one_scale_source_and_valid_values() {
+        let dir = project();
+        std::fs::write(dir.path().join(CONFIG_FILE), "[scale]\nfactor = 2.0\n\ncamera_height = 1.5\n").unwrap();
+        let e = Settings::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 4") && e.contains("at most one"), "{e}");
+        std::fs::write(dir.path().join(CONFIG_FILE), "[scale]\nfactor = -2.0\n").unwrap();
+        let e = Settings::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("positive"), "{e}");
+        std::fs::write(dir.path().join(CONFIG_FILE), "[workspace]\ndepth = \"lidar\"\n").unwrap();
+        let e = Settings::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("geometric"), "{e}");
+        let mut s = Settings::for_project(dir.path());
+        s.scale.factor = Some(1.0);
+        s.scale.poses = Some("p".into());
+        assert!(s.save().is_err());
+    }
+
+    #[test]
+    fn relative_paths() {
+        assert_eq!(relative_to(Path::new("/a/b/ws"), Path::new("/a/c/proj")), Some(PathBuf::from("../../b/ws")));
+        assert_eq!(relative_to(Path::new("/a/p/ws"), Path::new("/a/p")), Some(PathBuf::from("ws")));
+        assert_eq!(relative_to(Path::new("/a/p"), Path::new("/a/p")), Some(PathBuf::from(".")));
+        assert_eq!(relative_to(Path::new("/x/ws"), Path::new("/y/p")), None);
     }
 }
