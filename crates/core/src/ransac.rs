@@ -132,13 +132,17 @@ pub fn ransac_plane(
             continue;
         }
         let mut cand = (h, s);
-        for _ in 0..lo_rounds {
-            let Some(h2) = subset.inlier_moments(&cand.0, cos_min).plane_hyp() else { break };
-            let s2 = subset.score(&h2, cos_min);
-            if s2.cost < cand.1.cost {
-                cand = (h2, s2);
-            } else {
-                break;
+        if lo_rounds > 0 {
+            let mut moments = subset.score_moments(&cand.0, cos_min).1;
+            for _ in 0..lo_rounds {
+                let Some(h2) = moments.plane_hyp() else { break };
+                let (s2, m2) = subset.score_moments(&h2, cos_min);
+                if s2.cost < cand.1.cost {
+                    cand = (h2, s2);
+                    moments = m2;
+                } else {
+                    break;
+                }
             }
         }
         let w = cand.1.count as f64 / m as f64;
@@ -149,28 +153,23 @@ pub fn ransac_plane(
 
     // Verification and final refit on all points: inliers → least squares, while the MSAC cost
     // over all points improves.
-    let mut cost = all.score(&h, cos_min).cost;
+    let (first, mut moments) = all.score_moments(&h, cos_min);
+    let mut cost = first.cost;
     for _ in 0..lo_rounds.max(1) {
-        let Some(h2) = all.inlier_moments(&h, cos_min).plane_hyp() else { break };
-        let c2 = all.score(&h2, cos_min).cost;
-        if c2 <= cost {
-            let converged = (c2 - cost).abs() <= 1e-6 * cost.abs().max(1e-30);
-            h = h2;
-            cost = c2;
-            if converged {
-                break;
-            }
-        } else {
+        let Some(h2) = moments.plane_hyp() else { break };
+        let (s2, m2) = all.score_moments(&h2, cos_min);
+        if s2.cost > cost {
+            break;
+        }
+        let converged = cost - s2.cost <= 1e-6 * cost.abs().max(1e-30);
+        h = h2;
+        cost = s2.cost;
+        moments = m2;
+        if converged {
             break;
         }
     }
-    let inliers = all.inliers(&h, cos_min);
-    let rms = if inliers.is_empty() {
-        0.0
-    } else {
-        let ss: f64 = inliers.iter().map(|&i| h.distance_f64(all.point(i as usize)).powi(2)).sum();
-        (ss / inliers.len() as f64).sqrt()
-    };
+    let (inliers, rms) = all.inliers_rms(&h, cos_min, moments.count as usize);
     let plane = h.to_plane(&origin)?.facing_origin();
     Some(RansacResult { plane, inliers, iterations, rms })
 }
@@ -328,11 +327,6 @@ impl Hyp {
         Some(Hyp { n: [n.x as f32, n.y as f32, n.z as f32], d: -n.dot(&a) as f32 })
     }
 
-    #[inline]
-    fn distance_f64(&self, p: [f32; 3]) -> f64 {
-        self.n[0] as f64 * p[0] as f64 + self.n[1] as f64 * p[1] as f64 + self.n[2] as f64 * p[2] as f64 + self.d as f64
-    }
-
     fn to_plane(self, origin: &Vector3<f64>) -> Option<Plane> {
         let n = Vector3::new(self.n[0] as f64, self.n[1] as f64, self.n[2] as f64);
         let p = Plane::new(n, self.d as f64)?;
@@ -348,14 +342,18 @@ struct Score {
 }
 
 const LANES: usize = 8;
+const MLANES: usize = 8;
 
-/// Centred points as f32 structure of arrays, with 1/tol² per point and optional unit normals.
-/// `nfree` is 2 for points whose normal is unknown, so |cos| + nfree ≥ cos_min always holds.
+/// Centred points as f32 structure of arrays, with 1/tol² (one value when the tolerance is fixed,
+/// else one per point) and optional unit normals. `nfree` is 2 for points whose normal is
+/// unknown, so |cos| + nfree ≥ cos_min always holds.
 struct Soa {
     x: Vec<f32>,
     y: Vec<f32>,
     z: Vec<f32>,
+    /// Per-point 1/tol²; empty when `w_fixed` applies to all.
     w: Vec<f32>,
+    w_fixed: f32,
     nx: Vec<f32>,
     ny: Vec<f32>,
     nz: Vec<f32>,
@@ -363,6 +361,14 @@ struct Soa {
     has_normals: bool,
     /// Original index of each entry (subset) or None for the identity.
     index: Option<Vec<u32>>,
+}
+
+fn inv_sq(t: f64) -> f32 {
+    if t > 0.0 && t.is_finite() {
+        (1.0 / (t * t)) as f32
+    } else {
+        f32::NAN
+    }
 }
 
 impl Soa {
@@ -375,11 +381,13 @@ impl Soa {
     ) -> Soa {
         let len = subset.map_or(points.len(), |s| s.len());
         let idx = |k: usize| subset.map_or(k, |s| s[k] as usize);
+        let (o0, o1, o2) = (origin.x, origin.y, origin.z);
         let mut s = Soa {
-            x: Vec::with_capacity(len),
-            y: Vec::with_capacity(len),
-            z: Vec::with_capacity(len),
-            w: Vec::with_capacity(len),
+            x: (0..len).map(|k| (points[idx(k)].x - o0) as f32).collect(),
+            y: (0..len).map(|k| (points[idx(k)].y - o1) as f32).collect(),
+            z: (0..len).map(|k| (points[idx(k)].z - o2) as f32).collect(),
+            w: Vec::new(),
+            w_fixed: 0.0,
             nx: Vec::new(),
             ny: Vec::new(),
             nz: Vec::new(),
@@ -387,18 +395,9 @@ impl Soa {
             has_normals: normals.is_some(),
             index: subset.map(|s| s.to_vec()),
         };
-        for k in 0..len {
-            let i = idx(k);
-            let p = points[i] - origin;
-            let t = match tolerance {
-                Tolerance::Fixed(t) => t,
-                Tolerance::PerPoint(t) => t[i],
-            };
-            let w = if t > 0.0 && t.is_finite() { 1.0 / (t * t) } else { f64::NAN };
-            s.x.push(p.x as f32);
-            s.y.push(p.y as f32);
-            s.z.push(p.z as f32);
-            s.w.push(w as f32);
+        match tolerance {
+            Tolerance::Fixed(t) => s.w_fixed = inv_sq(t),
+            Tolerance::PerPoint(t) => s.w = (0..len).map(|k| inv_sq(t[idx(k)])).collect(),
         }
         if let Some(normals) = normals {
             s.nx.reserve(len);
@@ -435,6 +434,15 @@ impl Soa {
     }
 
     #[inline]
+    fn weight(&self, k: usize) -> f32 {
+        if self.w.is_empty() {
+            self.w_fixed
+        } else {
+            self.w[k]
+        }
+    }
+
+    #[inline]
     fn normal_agrees(&self, k: usize, h: &Hyp, cos_min: f32) -> bool {
         (h.n[0] * self.nx[k] + h.n[1] * self.ny[k] + h.n[2] * self.nz[k]).abs() + self.nfree[k] >= cos_min
     }
@@ -444,100 +452,189 @@ impl Soa {
     #[inline(always)]
     fn residual(&self, k: usize, h: &Hyp, cos_min: f32) -> f32 {
         let d = h.n[0] * self.x[k] + h.n[1] * self.y[k] + h.n[2] * self.z[k] + h.d;
-        let r = d * d * self.w[k];
-        if self.has_normals {
-            let ok = (h.n[0] * self.nx[k] + h.n[1] * self.ny[k] + h.n[2] * self.nz[k]).abs() + self.nfree[k] >= cos_min;
-            if ok {
-                r
-            } else {
-                f32::INFINITY
-            }
+        let r = d * d * self.weight(k);
+        if self.has_normals && !self.normal_agrees(k, h, cos_min) {
+            f32::INFINITY
         } else {
             r
         }
     }
 
+    /// MSAC cost and inlier count of `h`.
     fn score(&self, h: &Hyp, cos_min: f32) -> Score {
-        if self.has_normals {
-            self.score_impl::<true>(h, cos_min)
+        self.pass::<false>(h, cos_min).0
+    }
+
+    /// Cost, count and the inliers' moments (centred frame) in one pass.
+    fn score_moments(&self, h: &Hyp, cos_min: f32) -> (Score, PointMoments) {
+        self.pass::<true>(h, cos_min)
+    }
+
+    fn pass<const MOMENTS: bool>(&self, h: &Hyp, cos_min: f32) -> (Score, PointMoments) {
+        // Ten moment accumulators per lane must stay in registers: fewer lanes when they are on.
+        if MOMENTS {
+            match (self.has_normals, self.w.is_empty()) {
+                (false, true) => self.pass_impl::<MOMENTS, false, false, MLANES>(h, cos_min),
+                (false, false) => self.pass_impl::<MOMENTS, false, true, MLANES>(h, cos_min),
+                (true, true) => self.pass_impl::<MOMENTS, true, false, MLANES>(h, cos_min),
+                (true, false) => self.pass_impl::<MOMENTS, true, true, MLANES>(h, cos_min),
+            }
         } else {
-            self.score_impl::<false>(h, cos_min)
+            match (self.has_normals, self.w.is_empty()) {
+                (false, true) => self.pass_impl::<MOMENTS, false, false, LANES>(h, cos_min),
+                (false, false) => self.pass_impl::<MOMENTS, false, true, LANES>(h, cos_min),
+                (true, true) => self.pass_impl::<MOMENTS, true, false, LANES>(h, cos_min),
+                (true, false) => self.pass_impl::<MOMENTS, true, true, LANES>(h, cos_min),
+            }
         }
     }
 
-    /// Lane-blocked so the reduction vectorises (f32 sums are not reassociated otherwise).
-    fn score_impl<const NORMALS: bool>(&self, h: &Hyp, cos_min: f32) -> Score {
+    /// Lane-blocked so the reductions vectorise (f32 sums are not reassociated otherwise); lane
+    /// sums are flushed into f64 every block, which keeps them exact enough for the refit.
+    fn pass_impl<const MOMENTS: bool, const NORMALS: bool, const PER_POINT: bool, const L: usize>(
+        &self,
+        h: &Hyp,
+        cos_min: f32,
+    ) -> (Score, PointMoments) {
+        const BLOCK: usize = 256;
         let n = self.len();
         let (a, b, c, d) = (h.n[0], h.n[1], h.n[2], h.d);
-        let mut cost = [0f32; LANES];
-        let mut cnt = [0u32; LANES];
+        let wf = self.w_fixed;
         let mut total_cost = 0f64;
-        let full = n / LANES * LANES;
-        // Block sums of f32 stay exact enough: at most 1 per point, flushed into f64 every block.
-        const BLOCK: usize = 1024;
+        let mut count = 0u64;
+        // count, x, y, z, xx, xy, xz, yy, yz, zz
+        let mut mom = [0f64; 10];
+        let full = n / L * L;
+        let (xs, ys, zs) = (&self.x[..], &self.y[..], &self.z[..]);
+        let ws = &self.w[..];
+        let (nxs, nys, nzs, nfs) = (&self.nx[..], &self.ny[..], &self.nz[..], &self.nfree[..]);
         let mut k0 = 0;
         while k0 < full {
             let k1 = (k0 + BLOCK).min(full);
+            let mut cost = [0f32; L];
+            let mut cnt = [0u32; L];
+            let (mut m0, mut m1, mut m2, mut m3, mut m4) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+            let (mut m5, mut m6, mut m7, mut m8, mut m9) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L], [0f32; L]);
             let mut k = k0;
             while k < k1 {
-                for l in 0..LANES {
-                    let i = k + l;
-                    let dist = a * self.x[i] + b * self.y[i] + c * self.z[i] + d;
-                    let mut r = dist * dist * self.w[i];
+                // Fixed-length sub-slices: one bounds check per chunk, none per lane, so the
+                // lane loop vectorises.
+                let (bx, by, bz) = (&xs[k..k + L], &ys[k..k + L], &zs[k..k + L]);
+                let bw = &ws[k * PER_POINT as usize..k * PER_POINT as usize + L * PER_POINT as usize];
+                let nk = k * NORMALS as usize;
+                let nl = L * NORMALS as usize;
+                let (bnx, bny, bnz, bnf) = (&nxs[nk..nk + nl], &nys[nk..nk + nl], &nzs[nk..nk + nl], &nfs[nk..nk + nl]);
+                for l in 0..L {
+                    let (x, y, z) = (bx[l], by[l], bz[l]);
+                    let dist = a * x + b * y + c * z + d;
+                    let w = if PER_POINT { bw[l] } else { wf };
+                    let mut r = dist * dist * w;
                     if NORMALS {
-                        let cs = (a * self.nx[i] + b * self.ny[i] + c * self.nz[i]).abs() + self.nfree[i];
+                        let cs = (a * bnx[l] + b * bny[l] + c * bnz[l]).abs() + bnf[l];
                         r = if cs >= cos_min { r } else { f32::INFINITY };
                     }
                     cost[l] += r.min(1.0);
-                    cnt[l] += (r <= 1.0) as u32;
+                    let inl = r <= 1.0;
+                    cnt[l] += inl as u32;
+                    if MOMENTS {
+                        let (mx, my, mz) = if inl { (x, y, z) } else { (0.0, 0.0, 0.0) };
+                        m0[l] += if inl { 1.0 } else { 0.0 };
+                        m1[l] += mx;
+                        m2[l] += my;
+                        m3[l] += mz;
+                        m4[l] += mx * x;
+                        m5[l] += mx * y;
+                        m6[l] += mx * z;
+                        m7[l] += my * y;
+                        m8[l] += my * z;
+                        m9[l] += mz * z;
+                    }
                 }
-                k += LANES;
+                k += L;
             }
             total_cost += cost.iter().map(|&v| v as f64).sum::<f64>();
-            cost = [0f32; LANES];
+            count += cnt.iter().map(|&v| v as u64).sum::<u64>();
+            if MOMENTS {
+                for (m, lanes) in mom.iter_mut().zip([m0, m1, m2, m3, m4, m5, m6, m7, m8, m9]) {
+                    *m += lanes.iter().map(|&v| v as f64).sum::<f64>();
+                }
+            }
             k0 = k1;
         }
-        let mut count: u32 = cnt.iter().sum();
         for i in full..n {
             let r = self.residual(i, h, cos_min);
             total_cost += r.min(1.0) as f64;
-            count += (r <= 1.0) as u32;
-        }
-        Score { cost: total_cost, count }
-    }
-
-    /// Moments of the inliers of `h` (centred frame, f64).
-    fn inlier_moments(&self, h: &Hyp, cos_min: f32) -> PointMoments {
-        let mut cnt = 0f64;
-        let mut s = [0f64; 3];
-        let mut o = [0f64; 6];
-        for k in 0..self.len() {
-            if self.residual(k, h, cos_min) <= 1.0 {
-                let (x, y, z) = (self.x[k] as f64, self.y[k] as f64, self.z[k] as f64);
-                cnt += 1.0;
-                s[0] += x;
-                s[1] += y;
-                s[2] += z;
-                o[0] += x * x;
-                o[1] += x * y;
-                o[2] += x * z;
-                o[3] += y * y;
-                o[4] += y * z;
-                o[5] += z * z;
+            if r <= 1.0 {
+                count += 1;
+                if MOMENTS {
+                    let (x, y, z) = (self.x[i] as f64, self.y[i] as f64, self.z[i] as f64);
+                    let add = [1.0, x, y, z, x * x, x * y, x * z, y * y, y * z, z * z];
+                    mom.iter_mut().zip(add).for_each(|(m, v)| *m += v);
+                }
             }
         }
-        PointMoments {
-            count: cnt,
-            sum: Vector3::new(s[0], s[1], s[2]),
-            outer: Matrix3::new(o[0], o[1], o[2], o[1], o[3], o[4], o[2], o[4], o[5]),
-        }
+        let m = PointMoments {
+            count: mom[0],
+            sum: Vector3::new(mom[1], mom[2], mom[3]),
+            outer: Matrix3::new(mom[4], mom[5], mom[6], mom[5], mom[7], mom[8], mom[6], mom[8], mom[9]),
+        };
+        (Score { cost: total_cost, count: count as u32 }, m)
     }
 
-    fn inliers(&self, h: &Hyp, cos_min: f32) -> Vec<u32> {
-        (0..self.len())
-            .filter(|&k| self.residual(k, h, cos_min) <= 1.0)
-            .map(|k| self.index.as_ref().map_or(k as u32, |ix| ix[k]))
-            .collect()
+    /// Indices of the inliers of `h` and the RMS of their distances. Residuals are computed a
+    /// block at a time by the vectorised kernel, then the block's inliers are collected.
+    fn inliers_rms(&self, h: &Hyp, cos_min: f32, expected: usize) -> (Vec<u32>, f64) {
+        const BLOCK: usize = 256;
+        let n = self.len();
+        let mut out = Vec::with_capacity(expected);
+        let mut ss = 0f64;
+        let mut dist = [0f32; BLOCK];
+        let mut res = [0f32; BLOCK];
+        let mut k0 = 0;
+        while k0 < n {
+            let len = BLOCK.min(n - k0);
+            self.residual_block(h, cos_min, k0, &mut dist[..len], &mut res[..len]);
+            for l in 0..len {
+                if res[l] <= 1.0 {
+                    let k = k0 + l;
+                    out.push(self.index.as_ref().map_or(k as u32, |ix| ix[k]));
+                    ss += (dist[l] as f64).powi(2);
+                }
+            }
+            k0 += len;
+        }
+        let rms = if out.is_empty() { 0.0 } else { (ss / out.len() as f64).sqrt() };
+        (out, rms)
+    }
+
+    /// Signed distances and normalised squared residuals of entries k0.. into the buffers.
+    fn residual_block(&self, h: &Hyp, cos_min: f32, k0: usize, dist: &mut [f32], res: &mut [f32]) {
+        let len = dist.len().min(res.len());
+        let (a, b, c, d) = (h.n[0], h.n[1], h.n[2], h.d);
+        let (xs, ys, zs) = (&self.x[k0..k0 + len], &self.y[k0..k0 + len], &self.z[k0..k0 + len]);
+        for l in 0..len {
+            dist[l] = a * xs[l] + b * ys[l] + c * zs[l] + d;
+        }
+        if self.w.is_empty() {
+            let w = self.w_fixed;
+            for l in 0..len {
+                res[l] = dist[l] * dist[l] * w;
+            }
+        } else {
+            let ws = &self.w[k0..k0 + len];
+            for l in 0..len {
+                res[l] = dist[l] * dist[l] * ws[l];
+            }
+        }
+        if self.has_normals {
+            for l in 0..len {
+                let k = k0 + l;
+                let cs = (a * self.nx[k] + b * self.ny[k] + c * self.nz[k]).abs() + self.nfree[k];
+                if cs < cos_min {
+                    res[l] = f32::INFINITY;
+                }
+            }
+        }
     }
 }
 
