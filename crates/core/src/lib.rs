@@ -3,6 +3,7 @@
 //! nalgebra types; file I/O stays in the modules named for the formats.
 
 pub mod atomic;
+pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod export;
