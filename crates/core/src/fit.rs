@@ -11,7 +11,7 @@ use crate::labels::raster::Mask;
 use crate::plane::Plane;
 use crate::ransac::{ransac_plane, RansacParams, Tolerance};
 use nalgebra::{Vector2, Vector3};
-use planeforge_colmap::{Camera, DenseMap, DepthMap, NormalMap, Pose};
+use planeforge_colmap::{Camera, CameraModel, DenseMap, DepthMap, NormalMap, Pose};
 use serde::{Deserialize, Serialize};
 
 /// Fitting settings (`[fit]` in planeforge.toml).
@@ -348,28 +348,43 @@ fn normal_at(depth: &DepthMap, rays: &mut RayCache<'_>, row: usize, col: usize) 
     Some(if n.dot(&centre) > 0.0 { -n } else { n })
 }
 
-/// Per-pixel rays of one map, computed on first use (general camera models need an iterative
-/// undistortion per pixel) and kept for the few rows around the current one: callers walk the map
-/// row by row and look at most `NORMAL_RADIUS` rows up or down.
+/// Per-pixel rays of one map. Pinhole cameras get them in closed form; other models need an
+/// iterative undistortion per pixel, so rows of rays are kept in a small ring: callers walk the
+/// map row by row and look at most `NORMAL_RADIUS` rows up or down.
 struct RayCache<'a> {
     camera: &'a Camera,
     width: usize,
     offset: f64,
-    rows: std::collections::BTreeMap<usize, Vec<Option<Vector3<f64>>>>,
+    /// (fx, fy, cx, cy) for models without distortion.
+    linear: Option<(f64, f64, f64, f64)>,
+    ring: Vec<(usize, Vec<Option<Vector3<f64>>>)>,
 }
 
 impl<'a> RayCache<'a> {
     fn new(camera: &'a Camera, width: usize, offset: f64) -> RayCache<'a> {
-        RayCache { camera, width, offset, rows: std::collections::BTreeMap::new() }
+        let linear = match camera.model {
+            CameraModel::SimplePinhole | CameraModel::Pinhole => camera
+                .focal_principal()
+                .ok()
+                .filter(|(fx, fy, cx, cy)| [fx, fy, cx, cy].iter().all(|v| v.is_finite()) && *fx != 0.0 && *fy != 0.0),
+            _ => None,
+        };
+        RayCache { camera, width, offset, linear, ring: Vec::new() }
     }
 
+    #[inline]
     fn get(&mut self, row: usize, col: usize) -> Option<Vector3<f64>> {
-        let (camera, width, offset) = (self.camera, self.width, self.offset);
-        if !self.rows.contains_key(&row) {
-            // Drop rows far above the one requested; they are not asked for again.
-            let keep_from = row.saturating_sub(2 * NORMAL_RADIUS + 1);
-            self.rows = self.rows.split_off(&keep_from);
-            let rays = (0..width)
+        if let Some((fx, fy, cx, cy)) = self.linear {
+            return Some(Vector3::new((col as f64 + self.offset - cx) / fx, (row as f64 + self.offset - cy) / fy, 1.0));
+        }
+        let slots = 2 * NORMAL_RADIUS + 2;
+        if self.ring.is_empty() {
+            self.ring = (0..slots).map(|_| (usize::MAX, Vec::new())).collect();
+        }
+        let slot = row % slots;
+        if self.ring[slot].0 != row {
+            let (camera, offset) = (self.camera, self.offset);
+            let rays = (0..self.width)
                 .map(|c| {
                     camera
                         .unproject(&Vector2::new(c as f64 + offset, row as f64 + offset))
@@ -377,8 +392,8 @@ impl<'a> RayCache<'a> {
                         .filter(|v| v.iter().all(|x| x.is_finite()))
                 })
                 .collect();
-            self.rows.insert(row, rays);
+            self.ring[slot] = (row, rays);
         }
-        self.rows.get(&row).and_then(|r| r.get(col).copied().flatten())
+        self.ring[slot].1.get(col).copied().flatten()
     }
 }
