@@ -337,6 +337,46 @@ fn key_doc(table: &str, key: &str) -> Option<&'static str> {
         ("fit", "threshold_abs_m") => "Absolute part of the inlier threshold, metres.",
         ("fit", "ransac_iterations") => "RANSAC iterations per plane.",
         ("fit", "seed") => "Seed of the random generator (same seed, same planes).",
+        ("fit", "normal_cos_min") => "Smallest |cos| between a pixel's normal and the plane for an inlier.",
+        ("fit", "pixel_offset") => "Sub-pixel position back-projected: 0.5 = pixel centre, 0 = COLMAP MVS.",
+        ("fit", "estimate_normals") => "Without a normal map, estimate normals from the depth around each pixel.",
+        ("fit", "missing_depth_counts_as_removed") => {
+            "Count labelled pixels without depth as removed for the kept-fraction rule."
+        }
+        ("fit", "min_points") => "Fewer kept pixels than this and the region has no plane.",
+        ("propagate", "method") => "\"claim\" or \"classic\" propagation.",
+        ("propagate", "ahead") => "Frames after each key frame that take its planes.",
+        ("propagate", "behind") => "Frames before each key frame that take its planes.",
+        ("propagate", "depth_rel") => {
+            "A pixel lies on a plane when |map depth - plane depth| <= depth_rel*depth + depth_abs_m."
+        }
+        ("propagate", "depth_abs_m") => "Absolute part of that tolerance, metres.",
+        ("propagate", "normal_max_deg") => "Largest angle between a pixel's normal and the plane normal, degrees.",
+        ("propagate", "normal_sigma_deg") => {
+            "Noise of a map normal, degrees (weight of normals against depths in refits)."
+        }
+        ("propagate", "normals_from_depth") => "Estimate normals from depth when the workspace has no normal maps.",
+        ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
+        ("propagate", "grow") => "Grow planes from their extent over connected pixels that lie on them.",
+        ("propagate", "grow_m") => "How far (metres, in the plane) growth may leave the extent's bounding box.",
+        ("propagate", "refine") => "Refine plane parameters over every target frame that sees them.",
+        ("propagate", "refine_stride") => "Pixel stride of the refinement pass.",
+        ("propagate", "merge_max_deg") => {
+            "Planes of different key frames merge when normals differ by at most this (degrees)."
+        }
+        ("propagate", "merge_min_overlap") => "Smallest extent overlap (fraction of the smaller) for that merge.",
+        ("propagate", "near_m") => "Near clipping distance for projecting extents, metres.",
+        ("propagate", "review_residual_m") => {
+            "Review a frame when its mean plane-vs-map depth residual exceeds this (m) ..."
+        }
+        ("propagate", "review_rel") => "... plus this fraction of the mean depth of its planar pixels.",
+        ("propagate", "review_min_coverage") => {
+            "Review a frame when a plane covers less than this of its predicted area."
+        }
+        ("propagate", "close_radius") => "Classic: radius (pixels) of the closing of each plane's mask.",
+        ("propagate", "photometric_rel") => {
+            "Classic: drop pixels whose geometric and photometric depths differ by more than this fraction."
+        }
         _ => return None,
     })
 }
