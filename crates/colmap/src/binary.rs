@@ -22,14 +22,21 @@ struct Reader<'a> {
     b: &'a [u8],
     pos: usize,
     path: &'a Path,
+    /// The record being read (kind and id), named in errors; formatting it only on error keeps
+    /// the per-field cost to a bounds check.
+    record: Option<(&'static str, u64)>,
 }
 
 impl<'a> Reader<'a> {
     fn new(b: &'a [u8], path: &'a Path) -> Self {
-        Reader { b, pos: 0, path }
+        Reader { b, pos: 0, path, record: None }
     }
 
     fn err_at(&self, offset: usize, msg: String) -> Error {
+        let msg = match self.record {
+            Some((kind, id)) => format!("{kind} {id}: {msg}"),
+            None => msg,
+        };
         Error::Binary { path: self.path.to_path_buf(), offset: offset as u64, msg }
     }
 
@@ -102,7 +109,8 @@ impl<'a> Reader<'a> {
         Ok(s.to_string())
     }
 
-    fn finish(&self, what: &str) -> Result<()> {
+    fn finish(&mut self, what: &str) -> Result<()> {
+        self.record = None;
         if self.pos == self.b.len() {
             Ok(())
         } else {
@@ -124,18 +132,19 @@ pub fn parse_cameras_binary(bytes: &[u8], path: &Path) -> Result<BTreeMap<u32, C
     let n = r.count("number of cameras", 24)?;
     let mut out = BTreeMap::new();
     for _ in 0..n {
+        r.record = None;
         let start = r.pos;
         let id = r.u32("camera_id")?;
+        r.record = Some(("camera", u64::from(id)));
         let model_at = r.pos;
         let model_id = r.i32("model_id")?;
-        let model = CameraModel::from_id(model_id).ok_or_else(|| {
-            r.err_at(model_at, format!("camera {id}: unknown camera model id {model_id} (known: 0-17)"))
-        })?;
+        let model = CameraModel::from_id(model_id)
+            .ok_or_else(|| r.err_at(model_at, format!("unknown camera model id {model_id} (known: 0-17)")))?;
         let width = r.u64("width")?;
         let height = r.u64("height")?;
         let mut params = Vec::with_capacity(model.num_params());
-        for i in 0..model.num_params() {
-            params.push(r.f64(&format!("camera {id} parameter {}", i + 1))?);
+        for _ in 0..model.num_params() {
+            params.push(r.f64("camera parameter")?);
         }
         if out.insert(id, Camera { id, model, width, height, params }).is_some() {
             return Err(dup(&r, start, "camera id", id));
@@ -151,25 +160,27 @@ pub fn parse_images_binary(bytes: &[u8], path: &Path) -> Result<BTreeMap<u32, Im
     let n = r.count("number of images", 4 + 56 + 4 + 2 + 8)?;
     let mut out = BTreeMap::new();
     for _ in 0..n {
+        r.record = None;
         let start = r.pos;
         let id = r.u32("image_id")?;
+        r.record = Some(("image", u64::from(id)));
         let q_at = r.pos;
         let mut q = [0.0; 4];
         for (i, name) in ["qw", "qx", "qy", "qz"].iter().enumerate() {
-            q[i] = r.f64(&format!("image {id} {name}"))?;
+            q[i] = r.f64(name)?;
         }
         let mut t = [0.0; 3];
         for (i, name) in ["tx", "ty", "tz"].iter().enumerate() {
-            t[i] = r.f64(&format!("image {id} {name}"))?;
+            t[i] = r.f64(name)?;
         }
-        let cam_from_world = checked_pose(q, t).map_err(|m| r.err_at(q_at, format!("image {id}: {m}")))?;
+        let cam_from_world = checked_pose(q, t).map_err(|m| r.err_at(q_at, m))?;
         let camera_id = r.u32("camera_id")?;
-        let name = r.cstring(&format!("image {id} name"))?;
-        let n2d = r.count(&format!("image {id} number of keypoints"), 24)?;
+        let name = r.cstring("name")?;
+        let n2d = r.count("number of keypoints", 24)?;
         let mut points2d = Vec::with_capacity(n2d);
         for _ in 0..n2d {
-            let x = r.f64(&format!("image {id} keypoint x"))?;
-            let y = r.f64(&format!("image {id} keypoint y"))?;
+            let x = r.f64("keypoint x")?;
+            let y = r.f64("keypoint y")?;
             let p = r.u64("point3D_id")?;
             points2d.push(Point2D { xy: Vector2::new(x, y), point3d_id: (p != u64::MAX).then_some(p) });
         }
@@ -187,12 +198,14 @@ pub fn parse_points3d_binary(bytes: &[u8], path: &Path) -> Result<BTreeMap<u64, 
     let n = r.count("number of points", 8 + 24 + 3 + 8 + 8)?;
     let mut out = BTreeMap::new();
     for _ in 0..n {
+        r.record = None;
         let start = r.pos;
         let id = r.u64("point3D_id")?;
+        r.record = Some(("point", id));
         let xyz = Vector3::new(r.f64("x")?, r.f64("y")?, r.f64("z")?);
         let rgb = [r.u8("r")?, r.u8("g")?, r.u8("b")?];
         let error = r.f64("error")?;
-        let len = r.count(&format!("point {id} track length"), 8)?;
+        let len = r.count("track length", 8)?;
         let mut track = Vec::with_capacity(len);
         for _ in 0..len {
             track.push(TrackElement { image_id: r.u32("track image_id")?, point2d_idx: r.u32("track point2D_idx")? });

@@ -8,10 +8,80 @@
 //! Values are kept as stored: depth ≤ 0 (or NaN) means no depth.
 use crate::error::{Error, Result};
 use crate::fsio;
+use std::io::Read;
 use std::path::Path;
 
 /// Longest accepted header number; more digits cannot describe a map that fits in memory.
 const MAX_DIGITS: usize = 12;
+/// Longest possible header: three numbers and their `&`.
+const HEADER_MAX: usize = 3 * (MAX_DIGITS + 1);
+/// Read buffer for streaming a map body (a multiple of 4, below malloc's mmap threshold).
+const CHUNK: usize = 64 * 1024;
+
+fn le_f32(c: &[u8]) -> f32 {
+    f32::from_le_bytes([c[0], c[1], c[2], c[3]])
+}
+
+/// The `W&H&C&` header: dimensions, its length in bytes, and the number of values that follow.
+struct Header {
+    width: usize,
+    height: usize,
+    channels: usize,
+    len: usize,
+    count: usize,
+}
+
+impl Header {
+    fn parse(bytes: &[u8], path: &Path) -> Result<Header> {
+        let err = |offset: usize, msg: String| Error::Binary { path: path.to_path_buf(), offset: offset as u64, msg };
+        let mut pos = 0;
+        let mut dims = [0usize; 3];
+        for (k, what) in ["width", "height", "channels"].iter().enumerate() {
+            let start = pos;
+            let digits = bytes[pos..].iter().take(MAX_DIGITS + 1).take_while(|b| b.is_ascii_digit()).count();
+            if digits == 0 || digits > MAX_DIGITS {
+                return Err(err(start, format!("header: expected {what} as decimal digits followed by `&`")));
+            }
+            pos += digits;
+            if bytes.get(pos) != Some(&b'&') {
+                return Err(err(pos, format!("header: expected `&` after {what}")));
+            }
+            // Only ASCII digits were taken, so this cannot fail; fall back to an error all the same.
+            let value = std::str::from_utf8(&bytes[start..pos]).ok().and_then(|t| t.parse::<usize>().ok());
+            dims[k] = match value {
+                Some(v) if v > 0 => v,
+                _ => return Err(err(start, format!("header: {what} must be a positive integer"))),
+            };
+            pos += 1;
+        }
+        let [width, height, channels] = dims;
+        let count = width
+            .checked_mul(height)
+            .and_then(|n| n.checked_mul(channels))
+            .filter(|n| n.checked_mul(4).is_some())
+            .ok_or_else(|| err(0, format!("header: {width}×{height}×{channels} is too large")))?;
+        Ok(Header { width, height, channels, len: pos, count })
+    }
+
+    fn check_body(&self, body_len: usize, path: &Path) -> Result<()> {
+        let expected = 4 * self.count;
+        if body_len == expected {
+            return Ok(());
+        }
+        Err(Error::Binary {
+            path: path.to_path_buf(),
+            offset: self.len as u64,
+            msg: format!(
+                "{}×{}×{} map needs {expected} bytes of f32 data after the {}-byte header, found {body_len}{}",
+                self.width,
+                self.height,
+                self.channels,
+                self.len,
+                if body_len < expected { " (truncated)" } else { " (trailing data)" }
+            ),
+        })
+    }
+}
 
 fn with_channels(m: DenseMap, channels: usize, path: &Path) -> Result<DenseMap> {
     if m.channels == channels {
@@ -52,51 +122,72 @@ pub struct DenseMap {
 }
 
 impl DenseMap {
+    /// Reads a map file. The body is streamed through a small buffer straight into the output, so
+    /// the only large allocation is the map itself (a whole-file buffer beside it doubles the page
+    /// faults, which costs more than the conversion).
     pub fn read(path: &Path) -> Result<DenseMap> {
-        DenseMap::from_bytes(&fsio::read(path)?, path)
+        let io = |e| fsio::io_err(path, e);
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let file_len = file.metadata().map_err(io)?.len();
+        // The header is at most three numbers of MAX_DIGITS digits and their `&`.
+        let mut prefix = Vec::with_capacity(HEADER_MAX);
+        (&mut file).take(HEADER_MAX as u64).read_to_end(&mut prefix).map_err(io)?;
+        let h = Header::parse(&prefix, path)?;
+        h.check_body(usize::try_from(file_len).unwrap_or(usize::MAX).saturating_sub(h.len), path)?;
+        let mut data = Vec::with_capacity(h.count);
+        let mut pending = prefix.split_off(h.len);
+        let mut buf = vec![0u8; CHUNK];
+        loop {
+            let want = (4 * h.count).saturating_sub(4 * data.len() + pending.len());
+            if want == 0 {
+                break;
+            }
+            let n = file.read(&mut buf[..want.min(CHUNK)]).map_err(io)?;
+            if n == 0 {
+                let at = h.len + 4 * data.len() + pending.len();
+                return Err(Error::Binary {
+                    path: path.to_path_buf(),
+                    offset: at as u64,
+                    msg: "truncated while reading (the file shrank)".into(),
+                });
+            }
+            let mut chunk = &buf[..n];
+            if !pending.is_empty() {
+                let take = (4 - pending.len() % 4) % 4;
+                let take = take.min(chunk.len());
+                pending.extend_from_slice(&chunk[..take]);
+                chunk = &chunk[take..];
+                if pending.len() % 4 == 0 {
+                    data.extend(pending.chunks_exact(4).map(le_f32));
+                    pending.clear();
+                }
+            }
+            let whole = chunk.len() / 4 * 4;
+            data.extend(chunk[..whole].chunks_exact(4).map(le_f32));
+            pending.extend_from_slice(&chunk[whole..]);
+        }
+        if !pending.is_empty() {
+            data.extend(pending.chunks_exact(4).map(le_f32));
+        }
+        // The size was checked up front; a file that grew meanwhile still must not pass.
+        let mut extra = [0u8; 1];
+        if file.read(&mut extra).map_err(io)? != 0 {
+            return Err(Error::Binary {
+                path: path.to_path_buf(),
+                offset: (h.len + 4 * h.count) as u64,
+                msg: "trailing data after the map (the file grew while reading)".into(),
+            });
+        }
+        Ok(DenseMap { width: h.width, height: h.height, channels: h.channels, data })
     }
     /// Parses the bytes of a `.bin` map; `path` only names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<DenseMap> {
-        let err = |offset: usize, msg: String| Error::Binary { path: path.to_path_buf(), offset: offset as u64, msg };
-        let mut pos = 0;
-        let mut dims = [0usize; 3];
-        for (k, what) in ["width", "height", "channels"].iter().enumerate() {
-            let start = pos;
-            let digits = bytes[pos..].iter().take(MAX_DIGITS + 1).take_while(|b| b.is_ascii_digit()).count();
-            if digits == 0 || digits > MAX_DIGITS {
-                return Err(err(start, format!("header: expected {what} as decimal digits followed by `&`")));
-            }
-            pos += digits;
-            if bytes.get(pos) != Some(&b'&') {
-                return Err(err(pos, format!("header: expected `&` after {what}")));
-            }
-            // Only ASCII digits were taken, so this cannot fail; fall back to an error all the same.
-            let value = std::str::from_utf8(&bytes[start..pos]).ok().and_then(|t| t.parse::<usize>().ok());
-            dims[k] = match value {
-                Some(v) if v > 0 => v,
-                _ => return Err(err(start, format!("header: {what} must be a positive integer"))),
-            };
-            pos += 1;
-        }
-        let [width, height, channels] = dims;
-        let count = width.checked_mul(height).and_then(|n| n.checked_mul(channels));
-        let expected = count
-            .and_then(|n| n.checked_mul(4))
-            .ok_or_else(|| err(0, format!("header: {width}×{height}×{channels} is too large")))?;
-        let body = &bytes[pos..];
-        if body.len() != expected {
-            return Err(err(
-                pos,
-                format!(
-                    "{width}×{height}×{channels} map needs {expected} bytes of f32 data after the {pos}-byte header, found {}{}",
-                    body.len(),
-                    if body.len() < expected { " (truncated)" } else { " (trailing data)" }
-                ),
-            ));
-        }
+        let h = Header::parse(bytes, path)?;
+        let body = &bytes[h.len..];
+        h.check_body(body.len(), path)?;
         // One pass over the bytes, no per-value parsing: the compiler turns this into a copy.
-        let data = body.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-        Ok(DenseMap { width, height, channels, data })
+        let data = body.chunks_exact(4).map(le_f32).collect();
+        Ok(DenseMap { width: h.width, height: h.height, channels: h.channels, data })
     }
     pub fn to_bytes(&self) -> Vec<u8> {
         let header = format!("{}&{}&{}&", self.width, self.height, self.channels);

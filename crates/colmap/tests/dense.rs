@@ -105,8 +105,16 @@ fn bad_headers_and_sizes() {
         (with("1&2&1&"), 6, "trailing data"),
         (with("2&2&1&")[..15].to_vec(), 6, "truncated"),
     ];
+    let dir = tempfile::tempdir().unwrap();
     for (bytes, offset, want) in cases {
         let (got, msg) = header_error(&bytes);
+        // Reading the file (streamed) reports exactly what parsing the bytes does.
+        let file = dir.path().join("a.bin");
+        fs::write(&file, &bytes).unwrap();
+        match DenseMap::read(&file) {
+            Err(Error::Binary { offset: o, msg: m, .. }) => assert_eq!((o, m), (got, msg.clone())),
+            other => panic!("{:?}: {other:?}", String::from_utf8_lossy(&bytes)),
+        }
         assert!(msg.contains(want), "{:?}: `{msg}` lacks `{want}`", String::from_utf8_lossy(&bytes));
         assert_eq!(got, offset, "{:?}: {msg}", String::from_utf8_lossy(&bytes));
     }
@@ -119,5 +127,19 @@ fn missing_file_is_named() {
     match DepthMap::read(&p).unwrap_err() {
         Error::Io { path, .. } => assert_eq!(path, p),
         other => panic!("{other}"),
+    }
+}
+
+#[test]
+fn streamed_read_matches_parsing_for_any_header_length() {
+    // Header lengths 6..=15 bytes put the first value at every alignment of the read buffer.
+    let dir = tempfile::tempdir().unwrap();
+    for (w, h, c) in [(1, 1, 1), (7, 3, 1), (13, 11, 3), (123, 45, 1), (1001, 17, 3), (4097, 1, 1), (16385, 2, 1)] {
+        let data: Vec<f32> = (0..w * h * c).map(|i| i as f32 * 0.5 - 3.0).collect();
+        let m = DenseMap { width: w, height: h, channels: c, data };
+        let path = dir.path().join(format!("{w}x{h}x{c}.bin"));
+        m.write(&path).unwrap();
+        assert_eq!(DenseMap::read(&path).unwrap(), m);
+        assert_eq!(DenseMap::from_bytes(&fs::read(&path).unwrap(), &path).unwrap(), m);
     }
 }
