@@ -56,6 +56,18 @@ pub struct Args {
     /// Timed steps of `--bench` (after two warm-up steps).
     #[arg(long, default_value_t = 5)]
     pub bench_steps: usize,
+    /// Input size of `--bench`, HEIGHTxWIDTH (multiples of 32).
+    #[arg(long, default_value = "192x320", value_name = "HxW")]
+    pub bench_size: String,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (h, w) = s.split_once('x').with_context(|| format!("--bench-size {s:?}: expected HEIGHTxWIDTH"))?;
+    let (h, w): (usize, usize) = (h.parse()?, w.parse()?);
+    if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
+        bail!("--bench-size {s}: both sides must be positive multiples of 32");
+    }
+    Ok((h, w))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -66,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--width must be in (0, 4]");
     }
     if args.bench {
-        let (h, w) = (192, 320);
+        let (h, w) = parse_size(&args.bench_size)?;
         let sps = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), &dev);
         println!(
             "{}",
