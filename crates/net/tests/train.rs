@@ -32,13 +32,10 @@ fn one_batch_is_overfitted() {
     let export = Export::open(&data, Split::Train).unwrap();
     let mut losses = Vec::new();
     let run = dir.path().join("run");
-    train(&export, &TrainOptions { lr: 3e-3, ..tiny(1200, 2) }, &run, &Device::flex(), &mut |r| {
-        if r.step % 100 == 0 {
-            eprintln!("{} {:.4} d {:.4} ce {:.4}", r.step, r.row.loss, r.row.depth, r.row.planar)
-        };
-        losses.push(r.row.loss)
-    })
-    .unwrap();
+    // A higher rate than PlaneRecover's 1e-4: the ×0.01 plane head needs ~60 raw units to reach the
+    // road's p = 1/1.5 m⁻¹, and the test must finish in well under two minutes.
+    let opts = TrainOptions { lr: 3e-3, ..tiny(1200, 2) };
+    train(&export, &opts, &run, &Device::flex(), &mut |r| losses.push(r.row.loss)).unwrap();
     let first = losses[0];
     let last = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;
     assert!(last < 0.1 * first, "loss {first} → {last}");
