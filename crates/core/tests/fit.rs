@@ -309,3 +309,38 @@ fn several_frames_give_one_world_plane() {
     assert!(rel_offset_err(&plane, &world) < 0.01);
     assert!(ratio > 0.85 && rms < 0.1, "{ratio} {rms}");
 }
+
+/// The road of PandaSet frame 65 from its sparse LiDAR depth (no normal maps: normals come from
+/// the depth). The data's README records the reference fit: camera 2.15 m above the road
+/// (2.16 m from the road pixels), normal (0.013, −1.000, −0.010) in camera coordinates.
+#[test]
+fn pandaset_road_from_lidar_depth() {
+    use planeforge_core::labels::raster::{rasterise, LabelledPlane};
+    let gt = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/pandaset-002-front/gt");
+    let depth = DepthMap::read(&gt.join("stereo/depth_maps/65.jpg.geometric.bin")).unwrap();
+    let camera = Camera {
+        id: 1,
+        model: CameraModel::Pinhole,
+        width: 960,
+        height: 540,
+        params: vec![985.00655, 985.00455, 485.0001, 241.6494],
+    };
+    // Drawn on the image: the road surface in front of the car, left of the parked cars.
+    let road = LabelledPlane {
+        plane_id: 1,
+        class: "road".into(),
+        regions: vec![vec![[150.0, 390.0], [560.0, 390.0], [660.0, 539.0], [20.0, 539.0]]],
+        holes: vec![],
+    };
+    let mask = rasterise(&road, 960, 540, 960, 540);
+    let reference = Vector3::new(0.013, -1.0, -0.010).normalize();
+    for estimate_normals in [true, false] {
+        let s = FitSettings { estimate_normals, ..FitSettings::default() };
+        let fit = fit_region(&mask, &depth, None, &camera, 1.0, &s).unwrap();
+        let err = fit.plane_cam.n.dot(&reference).min(1.0).acos().to_degrees();
+        assert!(err < 1.0, "normal {:?}: {err}° from the reference", fit.plane_cam.n);
+        assert!((fit.plane_cam.d - 2.15).abs() < 0.05, "camera height {}", fit.plane_cam.d);
+        assert!(fit.inlier_ratio > 0.8, "inlier ratio {}", fit.inlier_ratio);
+        assert!(fit.with_depth < fit.labelled && fit.kept_fraction == 1.0);
+    }
+}
