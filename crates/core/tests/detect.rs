@@ -5,7 +5,8 @@ use planeforge_colmap::{Camera, CameraModel, DepthMap};
 use planeforge_core::detect::{
     grow_from_seed, mask_to_polygons, mask_to_polygons_with, propose_planes, DetectSettings,
 };
-use planeforge_core::labels::raster::{rasterise, LabelledPlane, Mask};
+use planeforge_core::labels::raster::{labelled_planes, rasterise, LabelledPlane, Mask};
+use planeforge_core::labels::{LabelFile, Shape};
 use planeforge_core::Plane;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
@@ -161,6 +162,18 @@ fn mask_boundaries_round_trip() {
     sizes.sort();
     assert_eq!(sizes, vec![4, 4, 4, 6]);
     assert!(exact.iter().any(|p| p.contains(&[1.0, 1.0]) && p.contains(&[5.0, 4.0]) && p.len() == 4));
+    // Through a LabelMe file (JSON text and back) as one plane's polygons, plus a hole.
+    let mut file = LabelFile::new("k.jpg", 12, 10);
+    file.shapes.extend(exact.iter().map(|p| Shape::region("facade", 5, p.clone())));
+    file.shapes.push(Shape::hole("facade", 5, vec![[2.0, 2.0], [3.0, 2.0], [3.0, 3.0], [2.0, 3.0]]));
+    let text = serde_json::to_string(&file).unwrap();
+    let back: LabelFile = serde_json::from_str(&text).unwrap();
+    let planes = labelled_planes(&back);
+    assert_eq!(planes.len(), 1);
+    assert_eq!((planes[0].plane_id, planes[0].regions.len(), planes[0].holes.len()), (5, 4, 1));
+    let mut want = m.clone();
+    want.set(2, 2, false);
+    assert_eq!(rasterise(&planes[0], 12, 10, 12, 10), want);
     // A grown plane's simplified outline re-rasterises to nearly the same mask.
     let (depth, _) = scene();
     let (_, grown) = grow_from_seed(&depth, None, &camera(), (40, 100), &DetectSettings::default()).unwrap();

@@ -49,6 +49,31 @@ impl Shape {
     pub fn plane(&self) -> Option<u32> {
         self.plane_id.or_else(|| self.group_id.and_then(|g| u32::try_from(g).ok()))
     }
+
+    /// A polygon of plane `plane_id` with class `label` (group_id = plane_id, so LabelMe keeps the
+    /// plane's polygons one instance), e.g. from `detect::mask_to_polygons`.
+    pub fn region(label: &str, plane_id: u32, points: Vec<[f64; 2]>) -> Shape {
+        Shape {
+            label: label.to_string(),
+            points,
+            group_id: Some(plane_id as i64),
+            description: Some(String::new()),
+            shape_type: polygon(),
+            flags: Map::new(),
+            mask: None,
+            plane_id: Some(plane_id),
+            plane: None,
+            plane_frame: None,
+            role: Some("region".to_string()),
+            source: None,
+            extra: Map::new(),
+        }
+    }
+
+    /// A hole cut from plane `plane_id`'s regions.
+    pub fn hole(label: &str, plane_id: u32, points: Vec<[f64; 2]>) -> Shape {
+        Shape { role: Some("hole".to_string()), ..Shape::region(label, plane_id, points) }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
