@@ -73,6 +73,11 @@ struct Cloud {
 impl Cloud {
     fn new(depth: &DepthMap, normals: Option<&NormalMap>, camera: &Camera, s: &DetectSettings) -> Cloud {
         let (w, h) = (depth.width(), depth.height());
+        if depth.0.data.len() < w * h {
+            // A malformed map: no usable depth anywhere.
+            let n = w * h;
+            return Cloud { w, h, points: vec![[f32::NAN; 3]; n], normals: vec![[0.0; 3]; n], tol: vec![0.0; n] };
+        }
         let cam = camera_for_map(camera, w, h);
         let scale = if s.scale > 0.0 && s.scale.is_finite() { s.scale } else { 1.0 };
         let max_depth = s.max_depth_m / scale;
@@ -91,7 +96,9 @@ impl Cloud {
             }
         }
         let estimated;
-        let nm = match normals.filter(|n| n.width() == w && n.height() == h && n.0.channels == 3) {
+        let nm = match normals
+            .filter(|n| n.width() == w && n.height() == h && n.0.channels == 3 && n.0.data.len() == 3 * w * h)
+        {
             Some(n) => n,
             None => {
                 estimated = normals_from_depth(depth, &cam);

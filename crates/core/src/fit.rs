@@ -165,9 +165,12 @@ pub fn region_points(
     scale: f64,
     settings: &FitSettings,
 ) -> RegionPoints {
-    let (w, h) = (depth.width(), depth.height());
+    // A map whose buffer does not match its size is treated as having no depth.
+    let (w, h) =
+        if depth.0.data.len() >= depth.width() * depth.height() { (depth.width(), depth.height()) } else { (0, 0) };
     let cam = camera_for_map(camera, w, h);
-    let normals = normals.filter(|n| n.width() == w && n.height() == h && n.0.channels == 3);
+    let normals =
+        normals.filter(|n| n.width() == w && n.height() == h && n.0.channels == 3 && n.0.data.len() == 3 * w * h);
     let estimate = normals.is_none() && settings.estimate_normals;
     let mut out = RegionPoints { labelled: mask.count(), ..RegionPoints::default() };
     let scale = if scale > 0.0 && scale.is_finite() { scale } else { 1.0 };
@@ -284,6 +287,9 @@ pub fn fit_world_plane(frames: &[FrameRegion<'_>], settings: &FitSettings) -> Op
 /// points (one-sided where one side is missing).
 pub fn normals_from_depth(depth: &DepthMap, camera: &Camera) -> NormalMap {
     let (w, h) = (depth.width(), depth.height());
+    if depth.0.data.len() < w * h {
+        return NormalMap(DenseMap { width: w, height: h, channels: 3, data: vec![0.0; 3 * w * h] });
+    }
     let cam = camera_for_map(camera, w, h);
     let mut rays = RayCache::new(&cam, w, 0.5);
     let plane = w * h;

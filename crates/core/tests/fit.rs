@@ -230,6 +230,10 @@ fn bad_input_fails_cleanly() {
     half.0.data.iter_mut().step_by(2).for_each(|z| *z = f32::NAN);
     let fit = fit_region(&mask, &half, None, &camera(), 1.0, &s).unwrap();
     assert!(angle_deg(&fit.plane_cam, &truth) < 0.5);
+    // A map whose buffer is shorter than its size says: no depth, no panic.
+    let short = DepthMap(DenseMap { width: W, height: H, channels: 1, data: vec![5.0; 10] });
+    assert_eq!(fit_region(&mask, &short, None, &camera(), 1.0, &s).unwrap_err(), FitFailure::NoDepth);
+    assert!(normals_from_depth(&short, &camera()).0.data.iter().all(|&v| v == 0.0));
     // A normal map of the wrong size is ignored rather than indexed out of bounds.
     let small = NormalMap(DenseMap { width: 4, height: 4, channels: 3, data: vec![0.0; 48] });
     assert!(fit_region(&mask, &depth, Some(&small), &camera(), 1.0, &s).is_ok());
