@@ -1,11 +1,13 @@
 //! `planeforge bench colmap`: read throughput of sparse models (binary and text) and of a
 //! 1920×1080 depth map, one JSON line per item. Each item is read `--repeat` times after one
-//! untimed warm-up (so the files come from the page cache); the median is reported, with the
-//! throughput of a plain `std::fs::read` of the same files as the baseline and their ratio.
+//! untimed warm-up (so the files come from the page cache); the median and the fastest run (steadier
+//! on a loaded machine) are reported, with the throughput of a plain `std::fs::read` of the same
+//! files as the baseline and their ratio.
 //! `depth_map_1920x1080_kept` keeps every map it reads, so each read lands in fresh memory (page
 //! faults included), as when a scene holds all its frames' maps.
 use anyhow::{bail, Context};
 use planeforge_colmap::{model_format, DepthMap, Format, Reconstruction};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -60,8 +62,8 @@ fn total_bytes(files: &[PathBuf]) -> anyhow::Result<u64> {
     Ok(n)
 }
 
-/// Median seconds of `repeat` runs of `f`, after one untimed run.
-fn median_secs(repeat: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+/// (median, fastest) seconds of `repeat` runs of `f`, after one untimed run.
+fn median_secs(repeat: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(f64, f64)> {
     f()?;
     let mut times = Vec::with_capacity(repeat);
     for _ in 0..repeat {
@@ -70,7 +72,7 @@ fn median_secs(repeat: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyh
         times.push(t.elapsed().as_secs_f64());
     }
     times.sort_by(f64::total_cmp);
-    Ok(times[times.len() / 2])
+    Ok((times[times.len() / 2], times[0]))
 }
 
 fn report(
@@ -81,8 +83,8 @@ fn report(
     read: impl FnMut() -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let bytes = total_bytes(files)?;
-    let secs = median_secs(repeat, read)?;
-    let raw = median_secs(repeat, || {
+    let (secs, best) = median_secs(repeat, read)?;
+    let (raw, _) = median_secs(repeat, || {
         for f in files {
             std::hint::black_box(std::fs::read(f).with_context(|| format!("reading {}", f.display()))?);
         }
@@ -98,11 +100,14 @@ fn report(
         "repeat": repeat,
         "median_ms": secs * 1e3,
         "mb_per_s": mb_s,
+        "best_ms": best * 1e3,
+        "best_mb_per_s": bytes as f64 / 1e6 / best,
         "baseline": "fs::read",
         "baseline_mb_per_s": raw_mb_s,
         "ratio_to_baseline": mb_s / raw_mb_s,
     });
-    println!("{line}");
+    // A closed pipe (`| head`) is an error to report, not a panic.
+    writeln!(std::io::stdout().lock(), "{line}").context("writing to stdout")?;
     Ok(())
 }
 
