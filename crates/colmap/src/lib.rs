@@ -1,7 +1,7 @@
 //! Reading and writing COLMAP's files: sparse models (text and binary), camera models with
 //! projection/unprojection, dense depth and normal maps, and workspace discovery.
 //!
-//! Usable on its own: it depends on nalgebra only. Poses are COLMAP's `cam_from_world`
+//! Usable on its own (nalgebra and thiserror only, no unsafe code). Poses are COLMAP's `cam_from_world`
 //! (X_cam = R·X_world + t); pixel coordinates follow the sparse-model convention
 //! (pixel (c, r) covers [c, c+1) × [r, r+1), centre (c + 0.5, r + 0.5)).
 
