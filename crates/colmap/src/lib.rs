@@ -5,6 +5,8 @@
 //! (X_cam = R·X_world + t); pixel coordinates follow the sparse-model convention
 //! (pixel (c, r) covers [c, c+1) × [r, r+1), centre (c + 0.5, r + 0.5)).
 
+#![forbid(unsafe_code)]
+
 pub mod binary;
 pub mod camera;
 pub mod dense;
