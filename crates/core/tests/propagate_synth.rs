@@ -77,6 +77,10 @@ struct Stats {
     dice: BTreeMap<usize, (f64, usize)>,
     normal_deg: (f64, usize),
     offset_rel: (f64, usize),
+    /// class → (sum of DICE, count, sum of normal error, count).
+    by_class: BTreeMap<String, (f64, usize, f64, usize)>,
+    /// Every normal error, degrees.
+    normal_errors: Vec<f64>,
 }
 
 impl Stats {
@@ -99,7 +103,8 @@ impl Stats {
 /// Per-plane DICE of every non-key frame against the ground-truth segmentation, over the planes
 /// its key frames labelled (and the fit kept) that cover at least `min_area` pixels of the truth
 /// nearer than `max_depth` (the product's rule: farther pixels are not part of a plane); plane
-/// errors of every output label against the true camera-frame plane.
+/// errors of every output label against the true camera-frame plane: the angle between the normals
+/// and |d − d_true| over the plane's mean true depth in the frame.
 fn evaluate(
     dir: &Path,
     (results, kept): &(Vec<FrameResult>, BTreeSet<u32>),
@@ -108,6 +113,7 @@ fn evaluate(
     max_depth: f32,
 ) -> Stats {
     let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).expect("gt planes");
+    let class_of: HashMap<u32, String> = gt.planes.iter().map(|p| (p.id, p.class.clone())).collect();
     let gt_planes: HashMap<u32, Plane> = gt
         .planes
         .iter()
@@ -148,6 +154,7 @@ fn evaluate(
         let mut inter: HashMap<u32, usize> = HashMap::new();
         let mut pred: HashMap<u32, usize> = HashMap::new();
         let mut truth_area: HashMap<u32, usize> = HashMap::new();
+        let mut truth_depth: HashMap<u32, f64> = HashMap::new();
         for ((p, g), z) in r.labels.as_raw().iter().zip(seg.as_raw()).zip(&depth.0.data) {
             let pid = label_to_id.get(p).copied();
             let gid = (*g > 0 && *z <= max_depth).then(|| *g as u32 - 1);
@@ -156,6 +163,7 @@ fn evaluate(
             }
             if let Some(b) = gid {
                 *truth_area.entry(b).or_default() += 1;
+                *truth_depth.entry(b).or_default() += *z as f64;
                 if pid == Some(b) {
                     *inter.entry(b).or_default() += 1;
                 }
@@ -169,9 +177,13 @@ fn evaluate(
             }
             let pa = pred.get(id).copied().unwrap_or(0);
             let i = inter.get(id).copied().unwrap_or(0);
+            let dice = 2.0 * i as f64 / (pa + g) as f64;
             let e = stats.dice.entry(d).or_default();
-            e.0 += 2.0 * i as f64 / (pa + g) as f64;
+            e.0 += dice;
             e.1 += 1;
+            let c = stats.by_class.entry(class_of[id].clone()).or_default();
+            c.0 += dice;
+            c.1 += 1;
         }
         let pose = poses[&r.planes.image];
         for l in &r.planes.labels {
@@ -182,9 +194,16 @@ fn evaluate(
             let g = gp.to_cam(&pose).facing_origin();
             let n = nalgebra::Vector3::new(l.n_cam[0], l.n_cam[1], l.n_cam[2]);
             let p = Plane::new(n, l.d_cam).unwrap().facing_origin();
-            stats.normal_deg.0 += p.n.dot(&g.n).clamp(-1.0, 1.0).acos().to_degrees();
+            let err = p.n.dot(&g.n).clamp(-1.0, 1.0).acos().to_degrees();
+            stats.normal_deg.0 += err;
             stats.normal_deg.1 += 1;
-            stats.offset_rel.0 += (p.d - g.d).abs() / g.d;
+            stats.normal_errors.push(err);
+            let c = stats.by_class.entry(class_of[&l.plane_id].clone()).or_default();
+            c.2 += err;
+            c.3 += 1;
+            // Offset error relative to the distance at which the plane is seen.
+            let distance = truth_depth[&l.plane_id] / truth_area[&l.plane_id] as f64;
+            stats.offset_rel.0 += (p.d - g.d).abs() / distance;
             stats.offset_rel.1 += 1;
         }
     }
@@ -222,6 +241,25 @@ fn measure(dir: &Path, min_area: usize) -> Vec<(Method, Stats, Stats)> {
         let r15 = run(&p, &rk, &far);
         let s15 = evaluate(dir, &r15, &rk, min_area, max_depth);
         eprintln!("{method:?} ±5 by distance: {:?}", s5.dice);
+        for (c, v) in &s5.by_class {
+            eprintln!(
+                "  {c}: DICE {:.3} over {}, normal error {:.2}° over {}",
+                v.0 / v.1.max(1) as f64,
+                v.1,
+                v.2 / v.3.max(1) as f64,
+                v.3
+            );
+        }
+        let mut e = s5.normal_errors.clone();
+        e.sort_by(f64::total_cmp);
+        if !e.is_empty() {
+            eprintln!(
+                "  normal error median {:.2}°, 90th percentile {:.2}°, share above 5°: {:.3}",
+                e[e.len() / 2],
+                e[e.len() * 9 / 10],
+                e.iter().filter(|&&x| x > 5.0).count() as f64 / e.len() as f64
+            );
+        }
         eprintln!("{method:?} ±15 by distance: {:?}", s15.dice);
         out.push((method, s5, s15));
     }

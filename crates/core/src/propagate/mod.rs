@@ -28,6 +28,7 @@ pub mod moments;
 pub mod plane_map;
 pub mod quality;
 pub mod rays;
+pub mod refit;
 pub mod run;
 pub mod source;
 
@@ -89,6 +90,17 @@ pub struct PropagateSettings {
     pub normal_sigma_deg: f64,
     /// Estimate normals from depth when a workspace has no normal maps. Default true.
     pub normals_from_depth: bool,
+    /// A key-frame region is taken as one plane only when at least this fraction of its pixels
+    /// with depth lie on its plane (depth within the tolerance, normal within normal_max_deg).
+    /// Default 0.5.
+    pub min_inlier_ratio: f64,
+    /// ... and when those pixels are at least this fraction of all its labelled pixels (a region
+    /// seen almost without depth, e.g. far road at grazing angles, is not fitted). Default 0.08.
+    pub min_support: f64,
+    /// Key frames labelling the same plane id whose fits differ from the best-supported one by more
+    /// than this (degrees, or by more than the depth tolerance in offset) do not set the plane's
+    /// parameters. Default 5.
+    pub consensus_max_deg: f64,
     /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
     pub fill_holes: bool,
     /// Grow planes from their extent over connected pixels that lie on them. Default true.
@@ -135,6 +147,9 @@ impl Default for PropagateSettings {
             normal_max_deg: 30.0,
             normal_sigma_deg: 10.0,
             normals_from_depth: true,
+            min_inlier_ratio: 0.5,
+            min_support: 0.08,
+            consensus_max_deg: 5.0,
             fill_holes: true,
             grow: true,
             grow_m: 10.0,
@@ -188,6 +203,9 @@ impl PropagateSettings {
         }
         if !(self.grow_m >= 0.0) || !(self.near_m > 0.0) {
             return bad("grow_m must be ≥ 0 and near_m > 0");
+        }
+        if !(0.0..=1.0).contains(&self.min_inlier_ratio) || !(0.0..=1.0).contains(&self.min_support) {
+            return bad("min_inlier_ratio and min_support must be in [0, 1]");
         }
         if self.refine_stride == 0 {
             return bad("refine_stride must be ≥ 1");

@@ -6,6 +6,7 @@ use super::extent::{self, basis, ExtentPart, Span};
 use super::keys::KeyFrameLabels;
 use super::moments::Moments;
 use super::rays::RayCache;
+use super::refit::{self, RegionSamples};
 use super::run::FrameMessage;
 use super::source::{FrameMaps, FrameSource};
 use super::PropagateSettings;
@@ -114,44 +115,8 @@ struct KeyPlane {
     part: ExtentPart,
     moments: Moments,
     fit: KeyFit,
-}
-
-/// Back-projects a frame's depth under a mask and adds the pixels within the depth tolerance of a
-/// camera-frame plane (and their map normals) to world-frame moments.
-#[allow(clippy::too_many_arguments)]
-pub fn accumulate_inliers(
-    mask: &Mask,
-    maps: &FrameMaps,
-    rays: &super::rays::Rays,
-    plane_cam: &Plane,
-    world_from_cam: &Pose,
-    settings: &PropagateSettings,
-    max_depth: f64,
-    moments: &mut Moments,
-) {
-    let (w, h) = (maps.width(), maps.height());
-    let vn = settings.normal_weight();
-    for r in 0..h.min(mask.height) {
-        for c in 0..w.min(mask.width) {
-            if !mask.get(r, c) {
-                continue;
-            }
-            let z = maps.depth.depth(r, c) as f64;
-            if !(z > 0.0 && z <= max_depth) {
-                continue;
-            }
-            let x = rays.ray(r, c) * z;
-            if plane_cam.signed_distance(&x.into()).abs() <= settings.tolerance(z) {
-                let xw = world_from_cam.rotation * x + world_from_cam.translation;
-                moments.add(&xw, settings.point_weight(z));
-                if let Some(nm) = &maps.normals {
-                    let n = nm.normal(r, c);
-                    let n = Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
-                    moments.add_normal(&(world_from_cam.rotation * n), vn);
-                }
-            }
-        }
-    }
+    /// The region is one plane in the data (see [`PropagateSettings::min_inlier_ratio`]).
+    reliable: bool,
 }
 
 fn fit_key_frame(
@@ -240,27 +205,30 @@ fn fit_key_frame(
             entry.planes.push((lp, None));
             continue;
         }
-        let plane = plane_cam.to_world(&info.cam_from_world);
         let foot = world_from_cam.rotation * (-plane_cam.d * plane_cam.n.into_inner()) + world_from_cam.translation;
-        let mut moments = Moments::new(foot);
-        accumulate_inliers(
-            &fitted.inlier_mask,
-            &maps,
-            &rays,
-            &plane_cam,
-            &world_from_cam,
-            settings,
-            f64::INFINITY,
-            &mut moments,
-        );
+        let samples = region_samples(&mask, &maps, &rays, fit.max_depth_m);
+        let (plane_cam, moments, inliers) = refit::refit(&samples, &plane_cam, &world_from_cam, foot, settings);
+        let plane = plane_cam.to_world(&info.cam_from_world);
         let kf = KeyFit {
             labelled: fitted.labelled,
-            kept: fitted.kept,
-            inliers: fitted.inliers,
-            inlier_ratio: fitted.inlier_ratio,
+            kept: samples.len(),
+            inliers,
+            inlier_ratio: if samples.is_empty() { 0.0 } else { inliers as f64 / samples.len() as f64 },
             rms_m: fitted.rms,
         };
-        out.push(KeyPlane { frame: key.frame, label: lp.clone(), plane, part, moments, fit: kf });
+        let support = if kf.labelled > 0 { kf.inliers as f64 / kf.labelled as f64 } else { 0.0 };
+        let reliable = kf.inlier_ratio >= settings.min_inlier_ratio && support >= settings.min_support;
+        if !reliable {
+            msgs.push(msg(format!(
+                "plane {} ({}): only {:.0} % of its pixels with depth ({:.0} % of its labelled pixels) lie on one \
+                 plane; this key frame does not fit it",
+                lp.plane_id,
+                lp.class,
+                100.0 * kf.inlier_ratio,
+                100.0 * support
+            )));
+        }
+        out.push(KeyPlane { frame: key.frame, label: lp.clone(), plane, part, moments, fit: kf, reliable });
         entry.planes.push((lp, Some(usize::MAX))); // resolved after merging
     }
     (Some((entry, out)), msgs)
@@ -320,6 +288,23 @@ pub fn relift(map: &mut PlaneMap, poses: &[Pose], max_depth: f64) {
     }
 }
 
+/// The labelled pixels with depth in (0, max_depth] as camera-frame points with their normals.
+pub fn region_samples(mask: &Mask, maps: &FrameMaps, rays: &super::rays::Rays, max_depth: f64) -> RegionSamples {
+    let mut s = RegionSamples::default();
+    for r in 0..maps.height().min(mask.height) {
+        for c in 0..maps.width().min(mask.width) {
+            if !mask.get(r, c) {
+                continue;
+            }
+            let z = maps.depth.depth(r, c) as f64;
+            if z > 0.0 && z <= max_depth {
+                s.push(rays.ray(r, c) * z, maps.normals.as_ref().map(|n| n.normal(r, c)));
+            }
+        }
+    }
+    s
+}
+
 /// Angle between two planes' normals (orientation ignored), degrees.
 pub fn angle_deg(a: &Plane, b: &Plane) -> f64 {
     a.n.dot(&b.n).abs().min(1.0).acos().to_degrees()
@@ -351,8 +336,42 @@ pub fn build(
         groups.entry(kp.label.plane_id).or_default().push(kp);
     }
     let mut records: Vec<PlaneRecord> = Vec::new();
+    let mut dropped: Vec<u32> = Vec::new();
     for (id, group) in groups {
-        let first = &group[0];
+        // Parameters come from the key frames where the region is one plane; the others still
+        // contribute their polygons to the extent.
+        // Among the reliable fits, the one with most inliers is the reference; fits that disagree
+        // with it (one key frame saw something else there) do not set the parameters.
+        let reference = group.iter().filter(|k| k.reliable).max_by_key(|k| k.fit.inliers).map(|k| (k.plane, k.frame));
+        let mut group = group;
+        if let Some((rp, rf)) = reference {
+            for kp in group.iter_mut().filter(|k| k.reliable) {
+                let angle = angle_deg(&kp.plane, &rp);
+                let centre = kp.moments.centroid().unwrap_or_default();
+                let range = (centre - frames[kp.frame].cam_from_world.center().coords).norm();
+                let off = rp.signed_distance(&centre.into()).abs();
+                if angle > settings.consensus_max_deg || off > settings.tolerance(range) {
+                    messages.push(FrameMessage::for_frame(
+                        kp.frame,
+                        &frames[kp.frame].name,
+                        format!(
+                            "plane {id}: this key frame's fit differs from the one in {} by {angle:.1}° and {off:.2} m; \
+                             not used for its parameters",
+                            frames[rf].name
+                        ),
+                    ));
+                    kp.reliable = false;
+                }
+            }
+        }
+        let Some(first) = group.iter().find(|k| k.reliable) else {
+            messages.push(FrameMessage::general(format!(
+                "plane {id} ({}): no key frame fits it reliably; dropped",
+                group[0].label.class
+            )));
+            dropped.push(id);
+            continue;
+        };
         let mut rec = PlaneRecord {
             id,
             class: first.label.class.clone(),
@@ -368,17 +387,6 @@ pub fn build(
             bounds: [0.0; 4],
         };
         for kp in &group {
-            let angle = angle_deg(&kp.plane, &first.plane);
-            if angle > 10.0 {
-                messages.push(FrameMessage::for_frame(
-                    kp.frame,
-                    &frames[kp.frame].name,
-                    format!(
-                        "plane {id}: its fit differs by {angle:.1}° from the one in {}; the labels are merged by id",
-                        frames[first.frame].name
-                    ),
-                ));
-            }
             if kp.label.class != rec.class {
                 messages.push(FrameMessage::for_frame(
                     kp.frame,
@@ -389,14 +397,21 @@ pub fn build(
                     ),
                 ));
             }
-            rec.moments.merge(&kp.moments);
+            if kp.reliable {
+                rec.moments.merge(&kp.moments);
+            }
             rec.extent.push(kp.part.clone());
             rec.key_frames.push(kp.frame);
         }
-        if group.len() > 1 {
-            rec.fit = sum_fits(group.iter().map(|k| &k.fit));
-        }
+        rec.fit = sum_fits(group.iter().filter(|k| k.reliable).map(|k| &k.fit));
         records.push(rec);
+    }
+    for e in &mut entries {
+        for (lp, idx) in &mut e.planes {
+            if dropped.contains(&lp.plane_id) {
+                *idx = None;
+            }
+        }
     }
     // 2. Different ids from different key frames that are the same physical plane.
     let cams: BTreeMap<usize, (Camera, Pose)> =
