@@ -181,3 +181,45 @@ fn synthetic_street_exports_true_depth_labels_and_intrinsics() {
     }
     assert_eq!(agree, 96 * 160);
 }
+
+/// For looking at the views by eye: a propagated synthetic street (real propagation, `colmap`
+/// noise), its preview, mesh render and PlaneRecover export, written to `$PLANEFORGE_LOOK`.
+/// `PLANEFORGE_LOOK=/tmp/look cargo test -p planeforge-core --test export_synth -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn look_at_a_propagated_street() {
+    use planeforge_core::export::{mesh, preview, render};
+    use planeforge_core::propagate::{self, load_key_labels, FrameSource, SceneSource};
+    use planeforge_core::scale::{self, Metric};
+    use planeforge_core::settings::Settings;
+    let Ok(look) = std::env::var("PLANEFORGE_LOOK") else { return };
+    let look = std::path::PathBuf::from(look);
+    let street = look.join("street");
+    let config = SynthConfig { frames: 30, width: 640, height: 360, shadows: false, ..SynthConfig::default() };
+    synth::generate(&config, &street, &mut |_| {}).unwrap();
+    let settings = Settings::load(&street).unwrap();
+    let scene = settings.open_scene().unwrap();
+    let (keys, _) = load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, Metric::identity()).frames());
+    let (metric, _) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit).unwrap();
+    let source = SceneSource::new(&scene, metric);
+    let sink = planeforge_core::out::OutWriter::new(&settings.out_dir()).unwrap();
+    propagate::propagate(&source, &keys, &settings.fit, &settings.propagate, None, &sink, &|_| {}).unwrap();
+    let o = preview::PreviewOptions { panel_width: 320, overwrite: true, ..Default::default() };
+    let r = preview::preview(&street, &look.join("preview"), &o, &NoProgress).unwrap();
+    println!("preview: {r:?}");
+    let p = export::project::Propagated::open(&street, true).unwrap();
+    let (m, report) = mesh::build(&p, &mesh::MeshOptions::default(), &NoProgress).unwrap();
+    std::fs::write(look.join("planes.ply"), m.to_ply("look")).unwrap();
+    for pl in &report.planes {
+        println!(
+            "plane {} {:?} frames {} area {:.1} m² triangles {}",
+            pl.plane_id, pl.class, pl.frames, pl.area_m2, pl.triangles
+        );
+    }
+    let rot = p.pose_metres(&p.frames[0]).rotation_matrix();
+    let view = render::View::behind(&m, rot.row(2).transpose(), -rot.row(1).transpose(), 1200, 800).unwrap();
+    render::render(&m, &view).save(look.join("mesh.png")).unwrap();
+    let opts = ExportOptions { format: Format::PlaneRecover, overwrite: true, ..ExportOptions::default() };
+    let e = export::export(&[street.clone()], &look.join("planerecover"), &opts, &NoProgress).unwrap();
+    println!("export: {e:?}");
+}
