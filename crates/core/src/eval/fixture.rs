@@ -77,6 +77,11 @@ impl Street {
         Street { width, height, frames, seed, camera, planes }
     }
 
+    /// The camera of frame `k`: looking down +z, advanced `STEP_M` per frame.
+    pub fn pose(k: usize) -> Pose {
+        Pose { rotation: nalgebra::UnitQuaternion::identity(), translation: -Vector3::new(0.0, 0.0, STEP_M * k as f64) }
+    }
+
     pub fn stem(k: usize) -> String {
         format!("{k:06}")
     }
@@ -118,7 +123,7 @@ impl Street {
     pub fn frame(&self, k: usize) -> StreetFrame {
         let (w, h) = (self.width, self.height);
         let centre = Vector3::new(0.0, 0.0, STEP_M * k as f64);
-        let pose = Pose { rotation: nalgebra::UnitQuaternion::identity(), translation: -centre };
+        let pose = Street::pose(k);
         let rays = self.rays();
         let mut gt = vec![0u16; w * h];
         let mut depth = vec![0f32; w * h];
@@ -214,15 +219,11 @@ impl Street {
         let mut model = Reconstruction::default();
         model.cameras.insert(1, self.camera.clone());
         for k in 0..self.frames {
-            let f_pose = Pose {
-                rotation: nalgebra::UnitQuaternion::identity(),
-                translation: -Vector3::new(0.0, 0.0, STEP_M * k as f64),
-            };
             model.images.insert(
                 k as u32 + 1,
                 Image {
                     id: k as u32 + 1,
-                    cam_from_world: f_pose,
+                    cam_from_world: Street::pose(k),
                     camera_id: 1,
                     name: format!("{}.png", Street::stem(k)),
                     points2d: Vec::new(),
