@@ -1,6 +1,41 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `planeforge label PROJECT`: serve the labelling and review UI until Ctrl-C.
+use anyhow::Context;
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("planeforge label is not implemented yet")
+#[derive(clap::Args)]
+pub struct Args {
+    /// Project folder (planeforge.toml; labels are read from and written to PROJECT/labels/).
+    pub project: PathBuf,
+    /// Port to listen on (0 picks a free one).
+    #[arg(long, default_value_t = 8080)]
+    pub port: u16,
+    /// Address to bind. Anything other than a loopback address exposes the project to the network.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: IpAddr,
+    /// Open the UI in the default browser.
+    #[arg(long)]
+    pub open: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let project = planeforge_web::open(&args.project)?;
+    if !args.host.is_loopback() {
+        eprintln!(
+            "warning: binding {} makes the project's labels readable and writable by anyone who can reach this machine",
+            args.host
+        );
+    }
+    let addr = SocketAddr::new(args.host, args.port);
+    let open = args.open;
+    let frames = project.scene.frames.len();
+    planeforge_web::run_blocking(project, addr, move |bound| {
+        let url = format!("http://{bound}/");
+        println!("serving {frames} frame(s) at {url}  (Ctrl-C stops)");
+        if open {
+            // The URL is built from the bound address only, never from request data.
+            let _ = std::process::Command::new("xdg-open").arg(&url).spawn();
+        }
+    })
+    .context("serving the labelling UI")
 }

@@ -1,0 +1,101 @@
+//! Responsiveness of the labelling server on a 1280×720 synthetic street: click-to-fit (in
+//! process and through HTTP) and propagation of one key frame to its 10 following frames.
+//! Prints one JSON line per measurement. `cargo run --release -p planeforge-web --example bench_label`
+use planeforge_core::synth::{self, NoisePreset, SynthConfig};
+use std::io::{Read, Write};
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let (w, h) = (1280usize, 720usize);
+    let config = SynthConfig {
+        seed: 5,
+        frames: 11,
+        width: w,
+        height: h,
+        keyframe_every: 1000,
+        noise: NoisePreset::parse("colmap").ok_or_else(|| anyhow::anyhow!("noise preset"))?,
+        shadows: false,
+        ..SynthConfig::default()
+    };
+    synth::generate(&config, dir.path(), &mut |_| {})?;
+    let mut project = planeforge_web::Project::open(dir.path())?;
+    project.settings.propagate.ahead = 10;
+    project.settings.propagate.behind = 0;
+    let project = std::sync::Arc::new(project);
+    let seed = (w as f64 / 2.0 + 0.5, (h as f64 * 0.78).floor() + 0.5);
+
+    let _ = project.fit_seed(0, seed.0, seed.1)?;
+    let mut times = Vec::new();
+    for _ in 0..7 {
+        let t = Instant::now();
+        let a = project.fit_seed(0, seed.0, seed.1)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        anyhow::ensure!(a.is_some(), "no plane at the seed");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "label.click_to_fit", "width": w, "height": h, "median_ms": median(times.clone()),
+            "max_ms": times.iter().cloned().fold(0.0, f64::max), "runs": times.len(), "target_ms": 100})
+    );
+
+    // The same through the HTTP API on 127.0.0.1.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    listener.set_nonblocking(true)?;
+    let addr = listener.local_addr()?;
+    let p2 = project.clone();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");
+        rt.block_on(async move {
+            let l = tokio::net::TcpListener::from_std(listener).expect("listener");
+            let _ = planeforge_web::serve(p2, l, std::future::pending()).await;
+        });
+    });
+    let body = serde_json::json!({"seed": [seed.0, seed.1]}).to_string();
+    let mut http = Vec::new();
+    for _ in 0..7 {
+        let t = Instant::now();
+        let mut s = std::net::TcpStream::connect(addr)?;
+        write!(
+            s,
+            "POST /api/frames/000000/fit HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Length: {}\r\n\r\n{body}",
+            body.len()
+        )?;
+        let mut out = Vec::new();
+        s.read_to_end(&mut out)?;
+        http.push(t.elapsed().as_secs_f64() * 1e3);
+        anyhow::ensure!(
+            out.starts_with(b"HTTP/1.1 200"),
+            "fit answered {}",
+            String::from_utf8_lossy(&out[..40.min(out.len())])
+        );
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "label.click_to_fit_http", "width": w, "height": h, "median_ms": median(http),
+            "target_ms": 100})
+    );
+
+    let mut prop = Vec::new();
+    for _ in 0..3 {
+        let t = Instant::now();
+        let r = project.propagate_from(0)?;
+        prop.push(t.elapsed().as_secs_f64());
+        anyhow::ensure!(r["frames_written"].as_u64() == Some(11), "propagation wrote {}", r["frames_written"]);
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "label.propagate_key_to_10", "width": w, "height": h, "median_s": median(prop),
+            "neighbours": 10, "target_s": 1.0, "threads": rayon_threads()})
+    );
+    Ok(())
+}
+
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}

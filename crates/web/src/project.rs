@@ -1,0 +1,386 @@
+//! The project as the server sees it: the scene, label files, review states and the out/ folder.
+//! Paths are always built from a frame's stem as the scene names it.
+use anyhow::Context;
+use planeforge_core::detect::{self, DetectSettings};
+use planeforge_core::fit::fit_region;
+use planeforge_core::labels::raster::{rasterise, LabelledPlane, Mask};
+use planeforge_core::labels::LabelFile;
+use planeforge_core::out::{OutWriter, PLANES_DIR, SEGMENTATION_DIR};
+use planeforge_core::plane::Plane;
+use planeforge_core::propagate::{self, load_key_labels, FrameMaps, FrameSource, SceneSource};
+use planeforge_core::records::FramePlanes;
+use planeforge_core::scale::{self, Metric};
+use planeforge_core::scene::Scene;
+use planeforge_core::settings::Settings;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+pub const REVIEW_FILE: &str = "review.json";
+
+pub struct Project {
+    pub settings: Settings,
+    pub scene: Scene,
+    pub metric: Metric,
+    /// Serialises check-then-write of label and review files.
+    write_lock: Mutex<()>,
+}
+
+/// One frame in the strip.
+#[derive(Serialize, Debug, Clone)]
+pub struct FrameEntry {
+    pub index: usize,
+    pub stem: String,
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    /// key | propagated | needs_review | accepted | rejected | unlabelled
+    pub state: String,
+    pub key: bool,
+    pub propagated: bool,
+    pub suggested_key: bool,
+    pub review: Option<String>,
+}
+
+#[derive(Serialize, Deserialize, Default, Debug)]
+pub struct ReviewFile {
+    /// stem → accepted | rejected | needs_review
+    #[serde(default)]
+    pub frames: BTreeMap<String, String>,
+}
+
+pub const REVIEW_STATES: [&str; 3] = ["accepted", "rejected", "needs_review"];
+
+/// A plane fitted for a region or a seed.
+#[derive(Serialize, Debug, Clone)]
+pub struct FitAnswer {
+    /// Camera-frame plane [nx, ny, nz, d] (metres).
+    pub plane_cam: [f64; 4],
+    /// World plane [nx, ny, nz, d] (metric world of the project).
+    pub plane_world: [f64; 4],
+    pub inlier_ratio: f64,
+    pub rms_m: f64,
+    pub pixels: usize,
+    /// Outline polygons in image pixel coordinates (seed and proposal fits).
+    pub polygons: Vec<Vec<[f64; 2]>>,
+}
+
+pub enum PutError {
+    Conflict(String),
+    Bad(String),
+    Io(anyhow::Error),
+}
+
+/// Content tag of a label file's bytes: FNV-1a 64 of the bytes, or "absent".
+pub fn etag_of(bytes: Option<&[u8]>) -> String {
+    match bytes {
+        None => "\"absent\"".to_string(),
+        Some(b) => {
+            let mut h: u64 = 0xcbf29ce484222325;
+            for &x in b {
+                h ^= x as u64;
+                h = h.wrapping_mul(0x100000001b3);
+            }
+            format!("\"{h:016x}-{}\"", b.len())
+        }
+    }
+}
+
+impl Project {
+    pub fn open(dir: &Path) -> anyhow::Result<Project> {
+        let settings = Settings::load(dir).with_context(|| format!("loading the project {}", dir.display()))?;
+        let scene = settings.open_scene().with_context(|| format!("opening the scene of {}", dir.display()))?;
+        let metric = {
+            let frames_only = SceneSource::new(&scene, Metric::identity());
+            let (keys, _) = load_key_labels(&settings.labels_dir(), frames_only.frames());
+            scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit)
+                .map(|m| m.0)
+                .unwrap_or_else(|_| Metric::identity())
+        };
+        Ok(Project { settings, scene, metric, write_lock: Mutex::new(()) })
+    }
+
+    pub fn source(&self) -> SceneSource<'_> {
+        SceneSource::new(&self.scene, self.metric.clone())
+    }
+
+    pub fn find(&self, stem: &str) -> Option<usize> {
+        self.scene.frames.iter().position(|f| f.stem == stem)
+    }
+
+    pub fn label_path(&self, index: usize) -> PathBuf {
+        self.settings.labels_dir().join(format!("{}.json", self.scene.frames[index].stem))
+    }
+
+    fn planes_path(&self, index: usize) -> PathBuf {
+        self.settings.out_dir().join(PLANES_DIR).join(format!("{}.json", self.scene.frames[index].stem))
+    }
+
+    pub fn image_path(&self, index: usize) -> PathBuf {
+        self.scene.image_path(index)
+    }
+
+    /// Key frames are suggested every `ahead + behind + 1` frames, the span one key frame covers.
+    pub fn key_spacing(&self) -> usize {
+        (self.settings.propagate.ahead + self.settings.propagate.behind + 1).max(1)
+    }
+
+    pub fn read_review(&self) -> ReviewFile {
+        let p = self.settings.project_dir.join(REVIEW_FILE);
+        std::fs::read(&p).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default()
+    }
+
+    pub fn frames(&self) -> Vec<FrameEntry> {
+        let review = self.read_review();
+        let spacing = self.key_spacing();
+        self.scene
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let key = self.label_path(i).is_file();
+                let planes: Option<FramePlanes> =
+                    std::fs::read(self.planes_path(i)).ok().and_then(|b| serde_json::from_slice(&b).ok());
+                let propagated = planes.is_some() && !key;
+                let flagged = planes.as_ref().is_some_and(|p| p.quality.review);
+                let r = review.frames.get(&f.stem).cloned();
+                let state = match (&r, key, propagated) {
+                    (Some(s), _, _) if s != "needs_review" => s.clone(),
+                    (_, true, _) => "key".to_string(),
+                    (Some(_), _, true) => "needs_review".to_string(),
+                    (None, _, true) if flagged => "needs_review".to_string(),
+                    (None, _, true) => "propagated".to_string(),
+                    _ => "unlabelled".to_string(),
+                };
+                FrameEntry {
+                    index: i,
+                    stem: f.stem.clone(),
+                    name: f.name.clone(),
+                    width: f.camera.width as u32,
+                    height: f.camera.height as u32,
+                    state,
+                    key,
+                    propagated,
+                    suggested_key: i % spacing == 0,
+                    review: r,
+                }
+            })
+            .collect()
+    }
+
+    /// The label file's bytes (None when the frame has none) and their tag.
+    pub fn read_labels(&self, index: usize) -> anyhow::Result<(Option<Vec<u8>>, String)> {
+        let p = self.label_path(index);
+        match std::fs::read(&p) {
+            Ok(b) => {
+                let tag = etag_of(Some(&b));
+                Ok((Some(b), tag))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok((None, etag_of(None))),
+            Err(e) => Err(anyhow::anyhow!("{}: {e}", p.display())),
+        }
+    }
+
+    /// An empty label file for a frame that has none yet.
+    pub fn empty_labels(&self, index: usize) -> LabelFile {
+        let f = &self.scene.frames[index];
+        let image = self.image_path(index);
+        let rel = planeforge_core::settings::relative_to(&image, &self.settings.labels_dir())
+            .unwrap_or_else(|| PathBuf::from(&f.name));
+        LabelFile::new(&rel.to_string_lossy(), f.camera.width as u32, f.camera.height as u32)
+    }
+
+    /// Writes a frame's label file if it is still the version `if_match` names. An empty shape
+    /// list removes the file (the frame is no longer a key frame).
+    pub fn put_labels(&self, index: usize, if_match: Option<&str>, body: &[u8]) -> Result<String, PutError> {
+        let file: LabelFile = serde_json::from_slice(body)
+            .map_err(|e| PutError::Bad(format!("label file: {e} (line {}, column {})", e.line(), e.column())))?;
+        let _guard = self.write_lock.lock().map_err(|_| PutError::Io(anyhow::anyhow!("write lock poisoned")))?;
+        let (_, current) = self.read_labels(index).map_err(PutError::Io)?;
+        if let Some(tag) = if_match {
+            if tag.trim() != current && tag.trim() != "*" {
+                return Err(PutError::Conflict(current));
+            }
+        }
+        let path = self.label_path(index);
+        if file.shapes.is_empty() {
+            match std::fs::remove_file(&path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(PutError::Io(anyhow::anyhow!("{}: {e}", path.display()))),
+            }
+            return Ok(etag_of(None));
+        }
+        let bytes = serde_json::to_vec_pretty(&file).map_err(|e| PutError::Io(e.into()))?;
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| PutError::Io(anyhow::anyhow!("{}: {e}", dir.display())))?;
+        }
+        planeforge_core::atomic::write_atomic(&path, &bytes).map_err(|e| PutError::Io(e.into()))?;
+        Ok(etag_of(Some(&bytes)))
+    }
+
+    pub fn set_review(&self, index: usize, state: Option<&str>) -> anyhow::Result<()> {
+        let _guard = self.write_lock.lock().map_err(|_| anyhow::anyhow!("write lock poisoned"))?;
+        let mut review = self.read_review();
+        let stem = self.scene.frames[index].stem.clone();
+        match state {
+            Some(s) => {
+                review.frames.insert(stem, s.to_string());
+            }
+            None => {
+                review.frames.remove(&stem);
+            }
+        }
+        planeforge_core::atomic::write_json(&self.settings.project_dir.join(REVIEW_FILE), &review)?;
+        Ok(())
+    }
+
+    pub fn maps(&self, index: usize) -> anyhow::Result<Option<FrameMaps>> {
+        let src = self.source();
+        Ok(propagate::source::load_frame(&src, index, false, self.settings.propagate.normals_from_depth)?)
+    }
+
+    fn detect_settings(&self) -> DetectSettings {
+        DetectSettings { max_depth_m: self.settings.fit.max_depth_m, seed: self.settings.fit.seed, ..DetectSettings::default() }
+    }
+
+    fn answer(&self, index: usize, maps: &FrameMaps, plane_cam: &Plane, mask: &Mask, outline: bool) -> FitAnswer {
+        let f = &self.scene.frames[index];
+        let pose = self.metric.pose(&f.cam_from_world);
+        let world = plane_cam.to_world(&pose);
+        let stats = fit_region(mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings.fit).ok();
+        let (sx, sy) = (f.camera.width as f64 / maps.width() as f64, f.camera.height as f64 / maps.height() as f64);
+        let polygons = if outline {
+            detect::mask_to_polygons(mask)
+                .into_iter()
+                .map(|p| p.into_iter().map(|[x, y]| [x * sx, y * sy]).collect())
+                .collect()
+        } else {
+            Vec::new()
+        };
+        FitAnswer {
+            plane_cam: plane_cam.to_array(),
+            plane_world: world.to_array(),
+            inlier_ratio: stats.as_ref().map_or(0.0, |s| s.inlier_ratio),
+            rms_m: stats.as_ref().map_or(0.0, |s| s.rms),
+            pixels: mask.count(),
+            polygons,
+        }
+    }
+
+    /// Click-to-fit: the plane grown from the image pixel (x, y).
+    pub fn fit_seed(&self, index: usize, x: f64, y: f64) -> anyhow::Result<Option<FitAnswer>> {
+        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
+        let f = &self.scene.frames[index];
+        let c = (x / f.camera.width as f64 * maps.width() as f64).floor();
+        let r = (y / f.camera.height as f64 * maps.height() as f64).floor();
+        if !(c >= 0.0 && r >= 0.0) {
+            return Ok(None);
+        }
+        let seed = (c as usize, r as usize);
+        let grown =
+            detect::grow_from_seed(&maps.depth, maps.normals.as_ref(), &maps.camera, seed, &self.detect_settings());
+        Ok(grown.map(|(plane, mask)| self.answer(index, &maps, &plane, &mask, true)))
+    }
+
+    /// The plane of polygons (image pixels) minus holes.
+    pub fn fit_polygons(
+        &self,
+        index: usize,
+        regions: Vec<Vec<[f64; 2]>>,
+        holes: Vec<Vec<[f64; 2]>>,
+    ) -> anyhow::Result<Result<FitAnswer, String>> {
+        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
+        let f = &self.scene.frames[index];
+        let lp = LabelledPlane { plane_id: 0, class: String::new(), regions, holes };
+        let mask = rasterise(&lp, f.camera.width as u32, f.camera.height as u32, maps.width(), maps.height());
+        match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings.fit) {
+            Ok(fit) => Ok(Ok(self.answer(index, &maps, &fit.plane_cam, &mask, false))),
+            Err(e) => Ok(Err(e.to_string())),
+        }
+    }
+
+    /// The dominant planes of a frame, largest first.
+    pub fn propose(&self, index: usize, max_planes: usize) -> anyhow::Result<Vec<FitAnswer>> {
+        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
+        let found = detect::propose_planes(
+            &maps.depth,
+            maps.normals.as_ref(),
+            &maps.camera,
+            max_planes,
+            &self.detect_settings(),
+        );
+        Ok(found.iter().map(|(p, m)| self.answer(index, &maps, p, m, true)).collect())
+    }
+
+    /// Propagates every key frame's planes to the frames `index` reaches (and `index` itself).
+    pub fn propagate_from(&self, index: usize) -> anyhow::Result<serde_json::Value> {
+        let src = self.source();
+        let (keys, mut notes) = load_key_labels(&self.settings.labels_dir(), src.frames());
+        if !keys.iter().any(|k| k.frame == index) {
+            anyhow::bail!("frame {} has no labels; save it first", self.scene.frames[index].stem);
+        }
+        let n = self.scene.frames.len();
+        let p = &self.settings.propagate;
+        let lo = index.saturating_sub(p.behind);
+        let hi = (index + p.ahead).min(n.saturating_sub(1));
+        let targets: Vec<usize> = (lo..=hi).collect();
+        let sink = OutWriter::new(&self.settings.out_dir())?;
+        let report = propagate::propagate(&src, &keys, &self.settings.fit, p, Some(&targets), &sink, &|_p| {})?;
+        notes.extend(report.messages.iter().cloned());
+        // A re-propagated frame is no longer accepted or rejected: it must be looked at again.
+        {
+            let _guard = self.write_lock.lock().map_err(|_| anyhow::anyhow!("write lock poisoned"))?;
+            let mut review = self.read_review();
+            for &t in &targets {
+                if t != index {
+                    review.frames.remove(&self.scene.frames[t].stem);
+                }
+            }
+            planeforge_core::atomic::write_json(&self.settings.project_dir.join(REVIEW_FILE), &review)?;
+        }
+        Ok(serde_json::json!({
+            "key_frames": report.key_frames,
+            "planes": report.planes,
+            "frames_written": report.frames_written,
+            "frames_for_review": report.frames_for_review,
+            "targets": targets.iter().map(|&t| self.scene.frames[t].stem.clone()).collect::<Vec<_>>(),
+            "messages": notes.iter().map(|m| m.to_string()).collect::<Vec<_>>(),
+        }))
+    }
+
+    pub fn quality(&self, index: usize) -> Option<FramePlanes> {
+        std::fs::read(self.planes_path(index)).ok().and_then(|b| serde_json::from_slice(&b).ok())
+    }
+
+    /// The propagated planes of a frame as a label file of outline polygons (for "fix").
+    pub fn propagated_labels(&self, index: usize) -> anyhow::Result<Option<LabelFile>> {
+        let Some(q) = self.quality(index) else { return Ok(None) };
+        let Ok(img) = image::open(self.segmentation_path(index)) else { return Ok(None) };
+        let seg = img.to_luma8();
+        let f = &self.scene.frames[index];
+        let (sx, sy) = (f.camera.width as f64 / seg.width() as f64, f.camera.height as f64 / seg.height() as f64);
+        let mut file = self.empty_labels(index);
+        for l in &q.labels {
+            let mut mask = Mask::new(seg.width() as usize, seg.height() as usize);
+            for (x, y, v) in seg.enumerate_pixels() {
+                if v.0[0] as u32 == l.label {
+                    mask.set(y as usize, x as usize, true);
+                }
+            }
+            let class = l.class.clone().unwrap_or_else(|| "plane".to_string());
+            for poly in detect::mask_to_polygons(&mask) {
+                let pts = poly.into_iter().map(|[x, y]| [x * sx, y * sy]).collect();
+                let mut shape = planeforge_core::labels::Shape::region(&class, l.plane_id, pts);
+                shape.source = Some("corrected".to_string());
+                file.shapes.push(shape);
+            }
+        }
+        Ok(Some(file))
+    }
+
+    pub fn segmentation_path(&self, index: usize) -> PathBuf {
+        self.settings.out_dir().join(SEGMENTATION_DIR).join(format!("{}.png", self.scene.frames[index].stem))
+    }
+}

@@ -1,0 +1,181 @@
+//! The JSON API over a real socket on 127.0.0.1: label round trip, stale writes, traversal,
+//! body limit, click-to-fit against ground truth, propagation and review states.
+mod common;
+use common::{get, request, serve, street};
+use planeforge_core::labels::{LabelFile, Shape};
+use planeforge_core::records::GtPlanes;
+
+fn label_with(poly: Vec<[f64; 2]>, class: &str) -> LabelFile {
+    let mut f = LabelFile::new("../colmap/images/000001.png", common::WIDTH as u32, common::HEIGHT as u32);
+    f.shapes.push(Shape::region(class, 1, poly));
+    f
+}
+
+fn frame_stem(addr: std::net::SocketAddr, i: usize) -> String {
+    let frames = get(addr, "/api/frames").json();
+    frames[i]["stem"].as_str().expect("stem").to_string()
+}
+
+#[test]
+fn put_get_round_trip_and_stale_put_conflicts() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 6);
+    let addr = serve(dir.path());
+    let stem = frame_stem(addr, 1);
+    let url = format!("/api/frames/{stem}/labels");
+    // Two tabs load the same (absent) file.
+    let first = get(addr, &url);
+    assert_eq!(first.status, 200);
+    let tag_a = first.header("etag").expect("etag").to_string();
+    assert_eq!(first.json()["shapes"].as_array().map(|a| a.len()), Some(0));
+
+    let poly = vec![[10.0, 100.0], [150.0, 100.0], [150.0, 126.0], [10.0, 126.0]];
+    let body = serde_json::to_vec(&label_with(poly.clone(), "road")).unwrap();
+    let put = request(addr, "PUT", &url, &[("If-Match", &tag_a), ("Content-Type", "application/json")], &body);
+    assert_eq!(put.status, 200, "{}", String::from_utf8_lossy(&put.body));
+    let tag_b = put.header("etag").expect("etag").to_string();
+    assert_ne!(tag_a, tag_b);
+
+    let back = get(addr, &url);
+    assert_eq!(back.header("etag"), Some(tag_b.as_str()));
+    let file: LabelFile = serde_json::from_slice(&back.body).unwrap();
+    assert_eq!(file.shapes.len(), 1);
+    assert_eq!(file.shapes[0].points, poly);
+    assert_eq!(file.shapes[0].plane(), Some(1));
+    assert!(dir.path().join("labels").join(format!("{stem}.json")).is_file());
+
+    // The second tab still holds tag A: its save must not overwrite the first tab's.
+    let other = serde_json::to_vec(&label_with(vec![[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "facade")).unwrap();
+    let stale = request(addr, "PUT", &url, &[("If-Match", &tag_a)], &other);
+    assert_eq!(stale.status, 409);
+    assert_eq!(stale.header("etag"), Some(tag_b.as_str()));
+    let still: LabelFile = serde_json::from_slice(&get(addr, &url).body).unwrap();
+    assert_eq!(still.shapes[0].label, "road");
+
+    // The frame is now a key frame in the list.
+    let frames = get(addr, "/api/frames").json();
+    assert_eq!(frames[1]["state"], "key");
+}
+
+#[test]
+fn bad_label_json_is_400_with_position() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    let addr = serve(dir.path());
+    let stem = frame_stem(addr, 1);
+    let r = request(addr, "PUT", &format!("/api/frames/{stem}/labels"), &[], b"{\"shapes\": [1,");
+    assert_eq!(r.status, 400);
+    assert!(r.json()["error"].as_str().unwrap().contains("line 1"), "{:?}", r.json());
+}
+
+#[test]
+fn traversal_attempts_are_404() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    std::fs::write(dir.path().join("secret.txt"), "TOPSECRET-CONTENT").unwrap();
+    let addr = serve(dir.path());
+    for target in [
+        "/../planeforge.toml",
+        "/ui/../planeforge.toml",
+        "/ui/..%2f..%2fplaneforge.toml",
+        "/%2e%2e/%2e%2e/etc/passwd",
+        "/ui/%2e%2e%2fsecret.txt",
+        "/api/frames/..%2fsecret.txt/image",
+        "/api/frames/%2e%2e/labels",
+        "/api/frames/%2Fetc%2Fpasswd/image",
+        "//etc/passwd",
+        "/etc/passwd",
+        "/secret.txt",
+        "/planeforge.toml",
+        "/api/frames/../../secret.txt",
+    ] {
+        let r = get(addr, target);
+        assert_eq!(r.status, 404, "{target}: {}", String::from_utf8_lossy(&r.body));
+        assert!(!String::from_utf8_lossy(&r.body).contains("TOPSECRET"), "{target}");
+        assert!(!String::from_utf8_lossy(&r.body).contains("[workspace]"), "{target}");
+    }
+    // An absolute URL in the request line is not a way out either.
+    assert_eq!(get(addr, "http://127.0.0.1/etc/passwd").status, 404);
+    // The UI itself is served.
+    let index = get(addr, "/");
+    assert_eq!(index.status, 200);
+    assert!(String::from_utf8_lossy(&index.body).contains("<html"));
+}
+
+#[test]
+fn oversized_body_is_413() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    let addr = serve(dir.path());
+    let stem = frame_stem(addr, 1);
+    let big = vec![b' '; planeforge_web::MAX_BODY_BYTES + 1024];
+    let r = request(addr, "PUT", &format!("/api/frames/{stem}/labels"), &[], &big);
+    assert_eq!(r.status, 413);
+    let r = request(addr, "POST", &format!("/api/frames/{stem}/fit"), &[], &big);
+    assert_eq!(r.status, 413);
+    assert!(!dir.path().join("labels").join(format!("{stem}.json")).exists());
+}
+
+/// Angle between two unit normals, degrees, ignoring orientation.
+fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let dot = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]).abs().min(1.0);
+    dot.acos().to_degrees()
+}
+
+#[test]
+fn click_to_fit_matches_ground_truth_road() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    let addr = serve(dir.path());
+    let stem = frame_stem(addr, 1);
+    let gt: GtPlanes = serde_json::from_slice(&std::fs::read(dir.path().join("gt/planes.json")).unwrap()).unwrap();
+    let seg = image::open(dir.path().join(format!("gt/segmentation/{stem}.png"))).unwrap().to_luma16();
+    // A road pixel below the centre (the bottom rows have no dense depth, as in COLMAP).
+    let (x, y) = common::ROAD_SEED;
+    let id = seg.get_pixel(x, y).0[0] as u32;
+    assert!(id > 0, "no plane under the seed");
+    let plane = gt.planes.iter().find(|p| p.id == id - 1).expect("gt plane");
+    let body = serde_json::json!({ "seed": [x as f64 + 0.5, y as f64 + 0.5] }).to_string();
+    let r = request(addr, "POST", &format!("/api/frames/{stem}/fit"), &[], body.as_bytes());
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let a = r.json();
+    let n: Vec<f64> = a["plane_world"].as_array().unwrap()[..3].iter().map(|v| v.as_f64().unwrap()).collect();
+    let err = angle_deg([n[0], n[1], n[2]], plane.n);
+    assert!(err < 2.0, "normal off by {err:.2}° from the {} plane", plane.class);
+    assert!(!a["polygons"].as_array().unwrap().is_empty());
+    assert!(a["inlier_ratio"].as_f64().unwrap() > 0.5, "{a}");
+}
+
+#[test]
+fn propagate_updates_states_and_review_sticks() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 6);
+    let addr = serve(dir.path());
+    let before = get(addr, "/api/frames").json();
+    assert_eq!(before[0]["state"], "key");
+    assert_eq!(before[1]["state"], "unlabelled");
+    let stem0 = before[0]["stem"].as_str().unwrap().to_string();
+    let r = request(addr, "POST", &format!("/api/frames/{stem0}/propagate"), &[], b"");
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert!(r.json()["frames_written"].as_u64().unwrap() >= 2);
+    let after = get(addr, "/api/frames").json();
+    let s1 = after[1]["state"].as_str().unwrap();
+    assert!(s1 == "propagated" || s1 == "needs_review", "{s1}");
+    let stem1 = after[1]["stem"].as_str().unwrap().to_string();
+    let q = get(addr, &format!("/api/frames/{stem1}/quality"));
+    assert_eq!(q.status, 200);
+    assert!(!q.json()["labels"].as_array().unwrap().is_empty());
+    let png = get(addr, &format!("/api/frames/{stem1}/overlay.png"));
+    assert_eq!(png.status, 200);
+    assert_eq!(&png.body[1..4], b"PNG");
+
+    let body = br#"{"state":"rejected"}"#;
+    assert_eq!(request(addr, "PUT", &format!("/api/frames/{stem1}/review"), &[], body).status, 200);
+    assert_eq!(get(addr, "/api/frames").json()[1]["state"], "rejected");
+    let review: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("review.json")).unwrap()).unwrap();
+    assert_eq!(review["frames"][&stem1], "rejected");
+    let bad = request(addr, "PUT", &format!("/api/frames/{stem1}/review"), &[], br#"{"state":"maybe"}"#);
+    assert_eq!(bad.status, 400);
+}
+
