@@ -214,9 +214,9 @@ mod npy {
         match need {
             Some(need) if bytes.len() - end == need => {}
             _ => bail!(
-                "{p}: byte {end}: {} data bytes, expected {:?} for shape {shape:?} of {dtype}",
+                "{p}: byte {end}: {} data bytes, expected {} for shape {shape:?} of {dtype}",
                 bytes.len() - end,
-                need
+                need.map_or_else(|| "more than addressable".to_string(), |n| n.to_string())
             ),
         }
         Ok(Array { path: path.to_path_buf(), dtype, shape, data: bytes[end..].to_vec() })
@@ -305,7 +305,8 @@ mod npy {
             assert!(e.contains("x.npy: byte 0"), "{e}");
             let short = file("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }", &[0; 20]);
             let e = parse(&short, Path::new("s.npy")).err().unwrap().to_string();
-            assert!(e.contains("s.npy: byte 64") && e.contains("20 data bytes"), "{e}");
+            let data_start = short.len() - 20;
+            assert!(e.contains(&format!("s.npy: byte {data_start}: 20 data bytes, expected 24")), "{e}");
             let f = file("{'descr': '<f4', 'fortran_order': True, 'shape': (1,), }", &[0; 4]);
             assert!(parse(&f, Path::new("f.npy")).err().unwrap().to_string().contains("Fortran"));
             let i = file("{'descr': '<i8', 'fortran_order': False, 'shape': (1,), }", &[0; 8]);
