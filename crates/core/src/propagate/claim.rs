@@ -24,7 +24,8 @@ use crate::error::Result;
 use crate::plane::Plane;
 use nalgebra::Vector3;
 use planeforge_colmap::Pose;
-use std::collections::VecDeque;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 /// A plane offered to a target frame.
 #[derive(Clone, Copy)]
@@ -152,6 +153,9 @@ pub fn claim_frame(
     let mut best_lab = vec![0u8; w];
     let mut near = vec![f32::INFINITY; w];
     let mut near_lab = vec![0u8; w];
+    // The nearest extent at each pixel (0 = none), for the fattening correction.
+    let mut ext = vec![0u8; w * h];
+
     for r in 0..h {
         let (xs, ys) = rays.row(r);
         let drow = &depth[r * w..(r + 1) * w];
@@ -209,6 +213,7 @@ pub fn claim_frame(
         for c in 0..w {
             let nl = near_lab[c];
             if nl != 0 {
+                ext[r * w + c] = nl;
                 let z = drow[c];
                 let visible = !(z > 0.0) || z >= near[c] - (rel * z + abs);
                 if visible {
@@ -233,9 +238,72 @@ pub fn claim_frame(
         unfill_occluded(&mut out, &prepared[..k], maps, rays, settings);
     }
     if settings.grow {
-        grow(&mut out, &prepared[..k], maps, rays, normals, settings, zmax);
+        grow(&mut out, &ext, &prepared[..k], maps, rays, normals, settings, zmax);
     }
+    unfatten(&mut out, &ext, &prepared[..k], maps, rays, settings);
     Ok(out)
+}
+
+/// How far (pixels) MVS may bleed a foreground depth over a background surface.
+const FATTEN_PX: usize = 3;
+
+/// Undoes edge fattening between planes: a pixel inside plane A's extent whose depth is nearer
+/// than A, where that depth continues a neighbouring region claimed by another plane B within
+/// [`FATTEN_PX`] (B's surface bled over the edge; B's own extent does not reach the pixel, or B
+/// would have claimed it), belongs to A. Occluders that no plane claims (trees, cars) are left
+/// alone.
+fn unfatten(
+    out: &mut Claims,
+    ext: &[u8],
+    prepared: &[Prepared],
+    maps: &FrameMaps,
+    rays: &Rays,
+    settings: &PropagateSettings,
+) {
+    let (w, h) = (out.width, out.height);
+    let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    let mut fix = Vec::new();
+    for r in 0..h {
+        let (xs, ys) = rays.row(r);
+        for c in 0..w {
+            let i = r * w + c;
+            let a_lab = ext[i];
+            let z = depth[i];
+            if a_lab == 0 || out.labels[i] != 0 || !(z > 0.0) {
+                continue;
+            }
+            let p = &prepared[a_lab as usize - 1];
+            let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+            let za = -p.d / a;
+            let tol = rel * z + abs;
+            if !(z < za - tol) {
+                continue;
+            }
+            let mut bled = false;
+            'dirs: for (dr, dc) in [(0isize, -1isize), (0, 1), (-1, 0), (1, 0)] {
+                for step in 1..=FATTEN_PX as isize {
+                    let (rr, cc) = (r as isize + dr * step, c as isize + dc * step);
+                    if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                        break;
+                    }
+                    let j = rr as usize * w + cc as usize;
+                    let l = out.labels[j];
+                    if l != 0 && l != a_lab && depth[j] > 0.0 && (depth[j] - z).abs() <= tol {
+                        bled = true;
+                        break 'dirs;
+                    }
+                }
+            }
+            if bled {
+                fix.push((i, a_lab));
+            }
+        }
+    }
+    for (i, l) in fix {
+        out.labels[i] = l;
+        out.inside[l as usize - 1] += 1;
+    }
 }
 
 /// How far (pixels) a filled hole looks for depth around it.
@@ -297,9 +365,14 @@ fn unfill_occluded(
     }
 }
 
-/// Spreads claims over connected unclaimed pixels with depth that lie on the claiming plane.
+/// Spreads claims over connected unclaimed pixels with depth that lie on the claiming plane, best
+/// first: candidate (pixel, plane) steps are taken in order of their residual relative to the
+/// tolerance, so where two planes could both grow into a region (a window recessed in its facade,
+/// where both pass the depth test), each pixel goes to the plane that explains it better.
+#[allow(clippy::too_many_arguments)]
 fn grow(
     out: &mut Claims,
+    ext: &[u8],
     prepared: &[Prepared],
     maps: &FrameMaps,
     rays: &Rays,
@@ -310,10 +383,11 @@ fn grow(
     let (w, h) = (out.width, out.height);
     let depth = &maps.depth.0.data;
     let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
-    let passes = |i: usize, k: usize| -> bool {
+    // Residual / tolerance when pixel `i` passes plane `k`'s tests.
+    let cost = |i: usize, k: usize| -> Option<f32> {
         let z = depth[i];
         if !(z > 0.0 && z <= zmax) {
-            return false;
+            return None;
         }
         let p = &prepared[k];
         let (r, c) = (i / w, i % w);
@@ -321,58 +395,67 @@ fn grow(
         let (x, y) = (xs[c], ys.at(c));
         let a = p.n[0] * x + p.n[1] * y + p.n[2];
         if !(a < 0.0) {
-            return false;
+            return None;
         }
         let zp = -p.d / a;
         let tol = settings.depth_rel as f32 * z + settings.depth_abs_m as f32;
-        if (z - zp).abs() > tol || !normal_ok(normals, i, &p.n, cos_min) {
-            return false;
+        let res = (z - zp).abs();
+        if res > tol || !normal_ok(normals, i, &p.n, cos_min) {
+            return None;
+        }
+        // Inside another plane's extent with a depth in front of that plane: an occluder or this
+        // plane's depth bled over the edge; growth does not decide it (see `unfatten`).
+        let e = ext[i];
+        if e != 0 && e as usize != k + 1 {
+            let q = &prepared[e as usize - 1];
+            let ae = q.n[0] * x + q.n[1] * y + q.n[2];
+            if ae < 0.0 && z < -q.d / ae - tol {
+                return None;
+            }
         }
         let q = Vector3::new(x as f64, y as f64, 1.0) * z as f64 - p.o;
         let (uu, vv) = (q.dot(&p.u), q.dot(&p.v));
-        uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]
+        (uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]).then_some(res / tol)
     };
     let labels = &mut out.labels;
-    let mut queue: VecDeque<u32> = VecDeque::new();
-    for r in 0..h {
-        for c in 0..w {
-            let i = r * w + c;
-            if labels[i] == 0 {
-                continue;
-            }
-            let open = (c > 0 && labels[i - 1] == 0)
-                || (c + 1 < w && labels[i + 1] == 0)
-                || (r > 0 && labels[i - w] == 0)
-                || (r + 1 < h && labels[i + w] == 0);
-            if open {
-                queue.push_back(i as u32);
-            }
-        }
-    }
-    while let Some(i) = queue.pop_front() {
-        let i = i as usize;
-        let lab = labels[i];
-        let k = lab as usize - 1;
+    // Min-heap of (cost, pixel, label); costs are in [0, 1], so their bits order like the values.
+    let mut heap: BinaryHeap<Reverse<(u32, u32, u8)>> = BinaryHeap::new();
+    let push_neighbours = |i: usize, lab: u8, labels: &[u8], heap: &mut BinaryHeap<Reverse<(u32, u32, u8)>>| {
         let (r, c) = (i / w, i % w);
-        let mut try_at = |j: usize, labels: &mut Vec<u8>, queue: &mut VecDeque<u32>| {
-            if labels[j] == 0 && passes(j, k) {
-                labels[j] = lab;
-                out.grown[k] += 1;
-                queue.push_back(j as u32);
+        let k = lab as usize - 1;
+        let mut at = |j: usize| {
+            if labels[j] == 0 {
+                if let Some(e) = cost(j, k) {
+                    heap.push(Reverse((e.to_bits(), j as u32, lab)));
+                }
             }
         };
         if c > 0 {
-            try_at(i - 1, labels, &mut queue);
+            at(i - 1);
         }
         if c + 1 < w {
-            try_at(i + 1, labels, &mut queue);
+            at(i + 1);
         }
         if r > 0 {
-            try_at(i - w, labels, &mut queue);
+            at(i - w);
         }
         if r + 1 < h {
-            try_at(i + w, labels, &mut queue);
+            at(i + w);
         }
+    };
+    for i in 0..w * h {
+        if labels[i] != 0 {
+            push_neighbours(i, labels[i], labels, &mut heap);
+        }
+    }
+    while let Some(Reverse((_, j, lab))) = heap.pop() {
+        let j = j as usize;
+        if labels[j] != 0 {
+            continue;
+        }
+        labels[j] = lab;
+        out.grown[lab as usize - 1] += 1;
+        push_neighbours(j, lab, labels, &mut heap);
     }
 }
 
