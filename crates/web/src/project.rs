@@ -242,7 +242,11 @@ impl Project {
     }
 
     fn detect_settings(&self) -> DetectSettings {
-        DetectSettings { max_depth_m: self.settings.fit.max_depth_m, seed: self.settings.fit.seed, ..DetectSettings::default() }
+        DetectSettings {
+            max_depth_m: self.settings.fit.max_depth_m,
+            seed: self.settings.fit.seed,
+            ..DetectSettings::default()
+        }
     }
 
     fn answer(&self, index: usize, maps: &FrameMaps, plane_cam: &Plane, mask: &Mask, outline: bool) -> FitAnswer {

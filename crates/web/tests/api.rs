@@ -178,4 +178,3 @@ fn propagate_updates_states_and_review_sticks() {
     let bad = request(addr, "PUT", &format!("/api/frames/{stem1}/review"), &[], br#"{"state":"maybe"}"#);
     assert_eq!(bad.status, 400);
 }
-

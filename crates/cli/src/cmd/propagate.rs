@@ -1,6 +1,184 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `planeforge propagate PROJECT`: fit the key frames' planes and write every frame's plane map
+//! and plane parameters into `PROJECT/out/`.
+use crate::progress;
+use anyhow::{bail, Context};
+use indicatif::ProgressBar;
+use planeforge_core::out::OutWriter;
+use planeforge_core::propagate::run::Progress;
+use planeforge_core::propagate::{self, load_key_labels, FrameSource, Method, SceneSource};
+use planeforge_core::scale::{self, Metric};
+use planeforge_core::scene::{Scene, SceneOptions};
+use planeforge_core::settings::Settings;
+use std::path::PathBuf;
+use std::sync::Mutex;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("planeforge propagate is not implemented yet")
+#[derive(clap::Args)]
+pub struct Args {
+    /// Project folder (planeforge.toml, labels/<stem>.json).
+    pub project: PathBuf,
+    /// claim: pixels claimed by the world plane they lie on (default); classic: the
+    /// dissertation's refit-and-clean per key frame.
+    #[arg(long, value_parser = parse_method)]
+    pub method: Option<Method>,
+    /// Frames after each key frame that take its planes [default: 5, or [propagate] ahead].
+    #[arg(long, value_name = "N")]
+    pub ahead: Option<usize>,
+    /// Frames before each key frame that take its planes [default: 4, or [propagate] behind].
+    #[arg(long, value_name = "N")]
+    pub behind: Option<usize>,
+    /// Only these frames: comma-separated stems or image names, and ranges A..B (the frames from
+    /// A to B in sequence order), e.g. `000010..000020,000042`. Default: every frame in reach.
+    #[arg(long, value_name = "LIST")]
+    pub frames: Option<String>,
+    /// Output folder [default: PROJECT/out].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.parse()
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut settings = Settings::load(&args.project)?;
+    if let Some(m) = args.method {
+        settings.propagate.method = m;
+    }
+    if let Some(a) = args.ahead {
+        settings.propagate.ahead = a;
+    }
+    if let Some(b) = args.behind {
+        settings.propagate.behind = b;
+    }
+    settings.propagate.validate()?;
+    if let Some(j) = args.jobs {
+        rayon::ThreadPoolBuilder::new().num_threads(j.max(1)).build_global().ok();
+    }
+    let options = SceneOptions {
+        model: settings.workspace.model.clone(),
+        depth_kind: Some(settings.depth_kind()?),
+        timestamps: settings.workspace.timestamps.as_ref().map(|t| settings.project_dir.join(t)),
+        scale: None,
+    };
+    let ws = settings.workspace_path();
+    let scene = Scene::open(&ws, &options).with_context(|| format!("opening the workspace {}", ws.display()))?;
+    let frames_only = SceneSource::new(&scene, Metric::identity());
+    let (keys, mut notes) = load_key_labels(&settings.labels_dir(), frames_only.frames());
+    if keys.is_empty() {
+        for n in &notes {
+            eprintln!("warning: {n}");
+        }
+        bail!(
+            "{}: no label file names a frame of the workspace; nothing to propagate",
+            settings.labels_dir().display()
+        );
+    }
+    let targets = match &args.frames {
+        Some(list) => Some(parse_frames(list, &scene)?),
+        None => None,
+    };
+    let (metric, scale_notes) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit)?;
+    let source = SceneSource::new(&scene, metric.clone());
+    let out_dir = args.out.clone().unwrap_or_else(|| settings.out_dir());
+    let sink = OutWriter::new(&out_dir)?;
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+    let on_progress = |p: Progress| {
+        let Ok(mut b) = bar.lock() else { return };
+        match p {
+            Progress::Stage { name, total } => {
+                if let Some(old) = b.take() {
+                    old.finish_and_clear();
+                }
+                *b = Some(progress::bar(total as u64, name));
+            }
+            Progress::Step => {
+                if let Some(b) = b.as_ref() {
+                    b.inc(1);
+                }
+            }
+        }
+    };
+    let report = propagate::propagate(
+        &source,
+        &keys,
+        &settings.fit,
+        &settings.propagate,
+        targets.as_deref(),
+        &sink,
+        &on_progress,
+    )?;
+    if let Ok(mut b) = bar.lock() {
+        if let Some(b) = b.take() {
+            b.finish_and_clear();
+        }
+    }
+    notes.extend(report.messages.iter().cloned());
+    let summary = serde_json::json!({
+        "method": settings.propagate.method.as_str(),
+        "key_frames": report.key_frames,
+        "planes": report.planes,
+        "frames_scheduled": report.frames_scheduled,
+        "frames_written": report.frames_written,
+        "frames_out_of_reach": report.frames_out_of_reach,
+        "frames_for_review": report.frames_for_review,
+        "metres_per_unit": metric.metres_per_unit,
+        "scale_source": metric.source,
+        "out": out_dir,
+        "messages": notes.iter().map(|m| m.to_string()).collect::<Vec<_>>(),
+    });
+    if args.json {
+        println!("{summary}");
+    } else {
+        for n in &scale_notes {
+            println!("{n}");
+        }
+        for n in &notes {
+            eprintln!("warning: {n}");
+        }
+        println!(
+            "{} key frame(s), {} plane(s); {} of {} frame(s) written to {} ({} for review{})",
+            report.key_frames,
+            report.planes,
+            report.frames_written,
+            report.frames_scheduled,
+            out_dir.display(),
+            report.frames_for_review,
+            if report.frames_out_of_reach > 0 {
+                format!(", {} out of reach of every key frame", report.frames_out_of_reach)
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(())
+}
+
+/// `A..B` ranges and single stems/names → frame indices.
+fn parse_frames(list: &str, scene: &Scene) -> anyhow::Result<Vec<usize>> {
+    let find = |s: &str| -> anyhow::Result<usize> {
+        scene.find(s.trim()).with_context(|| format!("--frames: no frame is named {:?}", s.trim()))
+    };
+    let mut out = Vec::new();
+    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        match item.split_once("..") {
+            Some((a, b)) => {
+                let (a, b) = (find(a)?, find(b)?);
+                let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+                out.extend(lo..=hi);
+            }
+            None => out.push(find(item)?),
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    if out.is_empty() {
+        bail!("--frames {list:?} names no frame");
+    }
+    Ok(out)
 }

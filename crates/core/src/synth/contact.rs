@@ -28,6 +28,22 @@ fn depth_colour(z: f32, scale: f64) -> Rgb<u8> {
     Rgb([c[0], c[1], c[2]])
 }
 
+/// A saturated colour of hue `h` ∈ [0, 1) and value `v`.
+fn hue(h: f64, v: f64) -> Rgb<u8> {
+    let x = h * 6.0;
+    let f = x - x.floor();
+    let (r, g, b) = match x as u32 {
+        0 => (1.0, f, 0.0),
+        1 => (1.0 - f, 1.0, 0.0),
+        2 => (0.0, 1.0, f),
+        3 => (0.0, 1.0 - f, 1.0),
+        4 => (f, 0.0, 1.0),
+        _ => (1.0, 0.0, 1.0 - f),
+    };
+    let c = |x: f64| (255.0 * v * (0.25 + 0.75 * x)) as u8;
+    Rgb([c(r), c(g), c(b)])
+}
+
 fn depth_image(map: &DenseMap, scale: f64) -> RgbImage {
     RgbImage::from_fn(map.width as u32, map.height as u32, |c, r| {
         depth_colour(map.get(r as usize, c as usize, 0), scale)

@@ -658,19 +658,28 @@ fn clutter(bld: &mut Builder, blk: &Block, side: Side, half_width: f64, kerb: f6
                 let c = blk.world(a + len / 2.0, side * (half_width - 1.05), 0.0);
                 let yaw = blk.heading + r.random_range(-2f64..2.0).to_radians();
                 let tint = r.random_range(0..8u8);
+                let fwd = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+                let side_v = Vector3::new(-yaw.sin(), yaw.cos(), 0.0);
                 solids.push(Solid::Ellipsoid {
-                    centre: c + Vector3::new(0.0, 0.0, 0.62),
-                    radii: Vector3::new(len / 2.0, 0.9, 0.6),
+                    centre: c + Vector3::new(0.0, 0.0, 0.66),
+                    radii: Vector3::new(len / 2.0, 0.88, 0.44),
                     yaw,
                     material: Material::CarPaint { tint },
                 });
-                let back = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * (-0.08 * len);
                 solids.push(Solid::Ellipsoid {
-                    centre: c + back + Vector3::new(0.0, 0.0, 1.08),
-                    radii: Vector3::new(len * 0.3, 0.8, 0.45),
+                    centre: c - fwd * (0.08 * len) + Vector3::new(0.0, 0.0, 1.02),
+                    radii: Vector3::new(len * 0.3, 0.78, 0.4),
                     yaw,
                     material: Material::CarCabin { tint },
                 });
+                for (f, s) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+                    solids.push(Solid::Ellipsoid {
+                        centre: c + fwd * (f * len * 0.32) + side_v * (s * 0.74) + Vector3::new(0.0, 0.0, 0.33),
+                        radii: Vector3::new(0.33, 0.13, 0.33),
+                        yaw,
+                        material: Material::Metal { tint: 3 },
+                    });
+                }
             }
             a += len + r.random_range(0.8..2.5);
         }

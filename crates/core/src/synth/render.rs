@@ -48,7 +48,7 @@ pub struct Sample {
 }
 
 const SENSOR: u64 = 0x5e45;
-const EXPOSURE: f64 = 1.5;
+const EXPOSURE: f64 = 1.0;
 
 impl World {
     pub fn new(street: Street, seed: u64, shadows: bool) -> World {
@@ -111,8 +111,8 @@ impl World {
         if direct > 0.0 && self.shadows && self.grid.occluded(&self.street, &(p + n * 1e-4), &sun, 300.0) {
             direct = 0.0;
         }
-        let ambient = 0.32 * (0.7 + 0.3 * n.z);
-        let sun_c = [2.2, 2.05, 1.85];
+        let ambient = 0.22 * (0.65 + 0.35 * n.z);
+        let sun_c = [1.25, 1.17, 1.05];
         let amb_c = [0.85, 0.95, 1.15];
         let mut c = [0.0; 3];
         for i in 0..3 {
@@ -128,7 +128,7 @@ impl World {
                 c[i] = c[i] * (1.0 - f) + s[i] * f;
             }
         }
-        let haze = 1.0 - (-dist / 420.0).exp();
+        let haze = 1.0 - (-dist / 600.0).exp();
         let horizon = [0.62, 0.70, 0.80];
         for i in 0..3 {
             c[i] += (horizon[i] - c[i]) * haze;
@@ -138,8 +138,10 @@ impl World {
 
     #[inline]
     fn to_srgb(&self, v: f64) -> u8 {
-        let t = 1.0 - (-v * EXPOSURE).exp();
-        self.srgb[(t * 4095.0) as usize]
+        // Linear up to 0.8, then a soft shoulder: keeps contrast in the mid-tones.
+        let x = v * EXPOSURE;
+        let t = if x < 0.8 { x } else { 0.8 + 0.2 * (1.0 - (-(x - 0.8) / 0.2).exp()) };
+        self.srgb[((t * 4095.0) as usize).min(4095)]
     }
 }
 

@@ -96,13 +96,14 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
     match material {
         Material::Asphalt => {
             let grain =
-                detail(footprint, 0.04) * (unit3(11, (u * 40.0).floor() as i64, (v * 40.0).floor() as i64, 0) - 0.5);
+                detail(footprint, 0.025) * (unit3(11, (u * 40.0).floor() as i64, (v * 40.0).floor() as i64, 0) - 0.5);
+            let blobs = detail(footprint, 0.1) * (value2(13, u * 8.0, v * 8.0) - 0.5);
             let patch = fbm2(12, u * 0.3, v * 0.3);
-            let base = 0.11 + 0.05 * patch + 0.05 * grain;
+            let base = 0.07 + 0.045 * patch + 0.06 * grain + 0.05 * blobs;
             let mut c = [base, base, base * 1.04];
             if let Some(r) = road {
                 let paint = marking(r, footprint);
-                c = mix(c, [0.75, 0.75, 0.72], paint);
+                c = mix(c, [0.7, 0.7, 0.67], paint);
             }
             c
         }
@@ -141,9 +142,11 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
         }
         Material::Plaster { tint } => {
             let base = PLASTER[tint as usize % PLASTER.len()];
-            let grain = detail(footprint, 0.02) * (unit3(51, (u * 80.0) as i64, (v * 80.0) as i64, 0) - 0.5);
+            let grain = detail(footprint, 0.015) * (unit3(51, (u * 80.0) as i64, (v * 80.0) as i64, 0) - 0.5);
+            let rough = detail(footprint, 0.12) * (value2(53 ^ ok, u * 8.0, v * 8.0) - 0.5);
             let stain = fbm2(52 ^ ok, u * 0.8, v * 0.4);
-            scale(base, 0.88 + 0.16 * stain + 0.06 * grain)
+            let streak = value2(54 ^ ok, u * 3.0, v * 0.25);
+            scale(base, 0.8 + 0.22 * stain + 0.1 * streak + 0.1 * grain + 0.12 * rough)
         }
         Material::Glass { tint, w_dm, h_dm } => {
             let (w, h) = (w_dm as f64 * 0.1, h_dm as f64 * 0.1);
@@ -209,17 +212,18 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
             let s = 0.8 + 0.3 * value2(111, u * 30.0, v * 3.0);
             [0.20 * s, 0.14 * s, 0.09 * s]
         }
-        Material::Metal { tint } => match tint % 3 {
+        Material::Metal { tint } => match tint % 4 {
             0 => [0.12, 0.13, 0.13],
             1 => [0.10, 0.20, 0.14],
-            _ => [0.45, 0.46, 0.47],
+            2 => [0.45, 0.46, 0.47],
+            _ => [0.025, 0.025, 0.03],
         },
         Material::CarPaint { tint } => {
             let paint = CAR[tint as usize % CAR.len()];
             // Local z of the body ellipsoid: the lowest part reads as tyres and shadowed sills.
-            if v < -0.2 {
+            if v < -0.3 {
                 [0.03, 0.03, 0.03]
-            } else if v.abs() < 0.03 {
+            } else if (v + 0.05).abs() < 0.025 {
                 scale(paint, 0.5)
             } else {
                 paint

@@ -1,6 +1,158 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `planeforge bench propagate`: the cost of answering one target frame, per megapixel and per
+//! core, for the default method, with the dissertation's method as the baseline measured in the
+//! same run. Maps are loaded before the clock starts (their read time is reported separately) and
+//! PNG encoding is not included. Prints one JSON line.
+use anyhow::{bail, Context};
+use planeforge_core::labels::raster::rasterise;
+use planeforge_core::propagate::claim::{self, Candidate};
+use planeforge_core::propagate::quality::{frame_result, Answer, Provenance};
+use planeforge_core::propagate::rays::RayCache;
+use planeforge_core::propagate::{
+    classic, load_key_labels, plane_map, run, FrameSource, PropagateSettings, SceneSource,
+};
+use planeforge_core::scale::{self, Metric};
+use planeforge_core::scene::{Scene, SceneOptions};
+use planeforge_core::settings::Settings;
+use planeforge_core::synth::{self, NoisePreset, SynthConfig};
+use std::path::PathBuf;
+use std::time::Instant;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("planeforge bench propagate is not implemented yet")
+#[derive(clap::Args)]
+pub struct Args {
+    /// A project to measure on; default: a synthetic street generated into a temporary folder.
+    #[arg(long)]
+    project: Option<PathBuf>,
+    /// Size of the generated street's frames.
+    #[arg(long, default_value_t = 1280)]
+    width: usize,
+    #[arg(long, default_value_t = 720)]
+    height: usize,
+    /// Frames of the generated street (key frame every 10th).
+    #[arg(long, default_value_t = 30)]
+    frames: usize,
+    /// Target frames timed (at most).
+    #[arg(long, default_value_t = 20)]
+    targets: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let tmp;
+    let dir = match &args.project {
+        Some(p) => p.clone(),
+        None => {
+            tmp = tempfile::tempdir().context("creating a temporary folder")?;
+            let config = SynthConfig {
+                seed: args.seed,
+                frames: args.frames,
+                width: args.width,
+                height: args.height,
+                noise: NoisePreset::Colmap,
+                keyframe_every: 10,
+                shadows: false,
+                ..SynthConfig::default()
+            };
+            synth::generate(&config, tmp.path(), &mut |_| {}).context("generating the synthetic street")?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let settings = Settings::load(&dir)?;
+    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default())?;
+    let (keys, _) = load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, Metric::identity()).frames());
+    if keys.is_empty() {
+        bail!("{}: no key frames", dir.display());
+    }
+    let (metric, _) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit)?;
+    let source = SceneSource::new(&scene, metric);
+    let ps = PropagateSettings::default();
+    let rays = RayCache::default();
+    let (map, _) = plane_map::build(&source, &keys, &settings.fit, &ps, &rays);
+    let (plans, _) = run::schedule(&map, source.frames().len(), &ps, None);
+    let plans: Vec<_> = plans.into_iter().filter(|p| !p.is_key).take(args.targets).collect();
+    if plans.is_empty() {
+        bail!("no target frames in reach of a key frame");
+    }
+    let (mut load_ms, mut claim_ms, mut classic_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut pixels, mut planes) = (0usize, 0usize);
+    for plan in &plans {
+        let info = &source.frames()[plan.frame];
+        let t0 = Instant::now();
+        let Some(maps) = source.load(plan.frame, true)? else { continue };
+        load_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        let r = rays.get(&maps.camera)?;
+        pixels = maps.width() * maps.height();
+        let cands: Vec<Candidate<'_>> =
+            plan.planes.iter().map(|&(i, d)| Candidate { index: i, record: &map.planes[i], key_distance: d }).collect();
+        planes += cands.len();
+        let t0 = Instant::now();
+        let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m)?;
+        let answers: Vec<Answer> = cands
+            .iter()
+            .enumerate()
+            .map(|(k, c)| Answer {
+                plane_id: c.record.id,
+                class: c.record.class.clone(),
+                plane_cam: claims.planes_cam[k],
+                plane_world: c.record.plane,
+                coverage: None,
+            })
+            .collect();
+        let result = frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, Provenance::default(), &ps);
+        claim_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(&result);
+        // Baseline: the classic method from the nearest key frame (key regions prepared untimed, as
+        // a run keeps them for the whole window).
+        let k = plan.keys[0];
+        let Some(kmaps) = source.load(k, false)? else { continue };
+        let kr = rays.get(&kmaps.camera)?;
+        let Some(key) = map.key(k) else { continue };
+        let regions: Vec<_> = key
+            .planes
+            .iter()
+            .filter_map(|(lp, idx)| {
+                let idx = (*idx)?;
+                let mask = rasterise(lp, key.image_width, key.image_height, kmaps.width(), kmaps.height());
+                Some(classic::key_region(idx, &mask, &kmaps, &kr, settings.fit.max_depth_m))
+            })
+            .collect();
+        let kpose = source.frames()[k].cam_from_world;
+        let t0 = Instant::now();
+        let props: Vec<_> = regions
+            .iter()
+            .filter_map(|reg| {
+                classic::propagate_region(reg, &kpose, &maps, &r, &info.cam_from_world, &settings.fit, &ps)
+            })
+            .collect();
+        let labels = classic::combine(&props, &maps, &r);
+        classic_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(&labels);
+    }
+    let mpix = pixels as f64 / 1e6;
+    let claim_med = median(claim_ms.clone());
+    let classic_med = median(classic_ms.clone());
+    let line = serde_json::json!({
+        "bench": "propagate",
+        "frames_timed": claim_ms.len(),
+        "width": source.frames()[plans[0].frame].image_width,
+        "height": source.frames()[plans[0].frame].image_height,
+        "planes_per_frame": planes as f64 / plans.len() as f64,
+        "claim_ms_per_frame": claim_med,
+        "claim_ms_per_mpix_per_core": claim_med / mpix,
+        "classic_ms_per_frame": classic_med,
+        "classic_ms_per_mpix_per_core": classic_med / mpix,
+        "speedup_vs_classic": classic_med / claim_med,
+        "load_ms_per_frame": median(load_ms),
+        "goal_ms_per_mpix_per_core": 10.0,
+    });
+    println!("{line}");
+    Ok(())
 }

@@ -1,0 +1,270 @@
+use planeforge_core::colmap::Reconstruction;
+use planeforge_core::propagate::{load_key_labels, FrameSource, PropagateSettings, SceneSource};
+use planeforge_core::propagate::{plane_map, rays::RayCache};
+use planeforge_core::records::GtPlanes;
+use planeforge_core::scene::{Scene, SceneOptions};
+use planeforge_core::settings::Settings;
+use planeforge_core::synth::{self, NoisePreset, SynthConfig};
+use planeforge_core::{scale, Plane};
+use std::collections::HashMap;
+use std::path::Path;
+
+#[test]
+#[ignore]
+fn debug_fits() {
+    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
+    let dir = Path::new(&dirs);
+    if !dir.join("planeforge.toml").exists() {
+        let full = dirs.contains("full");
+        let config = SynthConfig {
+            seed: if full { 1 } else { 3 },
+            frames: if full { 31 } else { 61 },
+            width: if full { 1280 } else { 480 },
+            height: if full { 720 } else { 270 },
+            noise: NoisePreset::Colmap,
+            keyframe_every: 10,
+            shadows: false,
+            ..SynthConfig::default()
+        };
+        synth::generate(&config, dir, &mut |_| {}).unwrap();
+    }
+    let settings = Settings::load(dir).unwrap();
+    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
+    let src0 = SceneSource::new(&scene, scale::Metric::identity());
+    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
+    let (metric, notes) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
+    eprintln!("metric {metric:?} {notes:?}");
+    let source = SceneSource::new(&scene, metric);
+    let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).unwrap();
+    let gtp: HashMap<u32, (String, Plane)> = gt
+        .planes
+        .iter()
+        .map(|p| (p.id, (p.class.clone(), Plane::new(nalgebra::Vector3::new(p.n[0], p.n[1], p.n[2]), p.d).unwrap())))
+        .collect();
+    let truth = Reconstruction::read(&dir.join("gt/sparse/0")).unwrap();
+    let poses: HashMap<String, planeforge_core::colmap::Pose> =
+        truth.images.values().map(|i| (i.name.clone(), i.cam_from_world)).collect();
+    // compare poses
+    for f in source.frames().iter().take(3) {
+        let t = poses[&f.name];
+        eprintln!(
+            "{} est C {:?} true C {:?} rot diff {:.4}°",
+            f.name,
+            f.cam_from_world.center(),
+            t.center(),
+            f.cam_from_world.rotation.angle_to(&t.rotation).to_degrees()
+        );
+    }
+    let mut ps = PropagateSettings::default();
+    if let Ok(v) = std::env::var("NSIG") {
+        ps.normal_sigma_deg = v.parse().unwrap();
+    }
+    let (map, _) = plane_map::build(&source, &keys, &settings.fit, &ps, &RayCache::default());
+    for p in &map.planes {
+        let (c, g) = &gtp[&p.id];
+        for &k in &p.key_frames {
+            let f = &source.frames()[k];
+            let pc = p.plane.to_cam(&f.cam_from_world).facing_origin();
+            let gc = g.to_cam(&poses[&f.name]).facing_origin();
+            eprintln!("plane {} {} ({c}) key {k} px {} ir {:.2} sup {:.3} : est n {:?} d {:.3} | gt n {:?} d {:.3} | err {:.2}°", p.id, p.class, p.fit.labelled, p.fit.inlier_ratio, p.fit.inliers as f64 / p.fit.labelled as f64, pc.n.as_slice(), pc.d, gc.n.as_slice(), gc.d, pc.n.dot(&gc.n).clamp(-1.0,1.0).acos().to_degrees());
+        }
+    }
+}
+
+struct Collect(std::sync::Mutex<Vec<planeforge_core::sink::FrameResult>>);
+impl planeforge_core::sink::Sink for Collect {
+    fn accept(&self, r: &planeforge_core::sink::FrameResult) -> planeforge_core::Result<()> {
+        self.0.lock().unwrap().push(r.clone());
+        Ok(())
+    }
+}
+
+fn colour(id: u32) -> [u8; 3] {
+    let h = ((id + 1).wrapping_mul(2654435761)) >> 8;
+    [(h & 255) as u8, ((h >> 8) & 255) as u8, ((h >> 16) & 255) as u8]
+}
+
+#[test]
+#[ignore]
+fn debug_frames() {
+    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
+    let dir = Path::new(&dirs);
+    let settings = Settings::load(dir).unwrap();
+    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
+    let src0 = SceneSource::new(&scene, scale::Metric::identity());
+    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
+    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
+    let source = SceneSource::new(&scene, metric);
+    let mut ps = PropagateSettings::default();
+    if let Ok(m) = std::env::var("METHOD") {
+        ps.method = m.parse().unwrap();
+    }
+    if std::env::var("NOGROW").is_ok() {
+        ps.grow = false;
+    }
+    if std::env::var("NOREFINE").is_ok() {
+        ps.refine = false;
+    }
+    let sink = Collect(std::sync::Mutex::new(Vec::new()));
+    let frames: Vec<usize> =
+        std::env::var("FRAMES").unwrap_or("0,3,5,8".into()).split(',').map(|s| s.parse().unwrap()).collect();
+    planeforge_core::propagate::propagate(&source, &keys, &settings.fit, &ps, Some(&frames), &sink, &|_| {}).unwrap();
+    for r in sink.0.into_inner().unwrap() {
+        let seg = image::open(dir.join("gt/segmentation").join(format!("{}.png", r.stem))).unwrap().into_luma16();
+        let (w, h) = (seg.width(), seg.height());
+        let mut img = image::RgbImage::new(w, h * 2);
+        let ids: HashMap<u8, u32> = r.planes.labels.iter().map(|l| (l.label as u8, l.plane_id)).collect();
+        for y in 0..h {
+            for x in 0..w {
+                let g = seg.get_pixel(x, y)[0];
+                if g > 0 {
+                    img.put_pixel(x, y, image::Rgb(colour(g as u32 - 1)));
+                }
+                let p = r.labels.get_pixel(x, y)[0];
+                if p > 0 {
+                    img.put_pixel(x, y + h, image::Rgb(colour(ids[&p])));
+                }
+            }
+        }
+        img.save(format!("/tmp/dbg/frame_{}.png", r.stem)).unwrap();
+        if let Ok(focus) = std::env::var("FOCUS") {
+            let focus: u32 = focus.parse().unwrap();
+            let im = image::open(dir.join("colmap/images").join(&r.planes.image)).unwrap().to_rgb8();
+            let mut d = image::RgbImage::new(w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    let g = seg.get_pixel(x, y)[0] as u32 == focus + 1;
+                    let p = ids.get(&r.labels.get_pixel(x, y)[0]).copied() == Some(focus);
+                    let q = im.get_pixel(x, y);
+                    let px = match (g, p) {
+                        (true, true) => [0, 200, 0],
+                        (true, false) => [255, 0, 0],
+                        (false, true) => [0, 0, 255],
+                        _ => [q[0] / 2, q[1] / 2, q[2] / 2],
+                    };
+                    d.put_pixel(x, y, image::Rgb(px));
+                }
+            }
+            let maps = source.load(r.frame_index, false).unwrap().unwrap();
+            let gtd =
+                planeforge_core::colmap::DepthMap::read(&dir.join("gt/depth").join(format!("{}.bin", r.planes.image)))
+                    .unwrap();
+            let rays = planeforge_core::propagate::rays::Rays::new(&maps.camera).unwrap();
+            if let Some(rec) = r.planes.labels.iter().find(|l| l.plane_id == focus) {
+                let pl =
+                    Plane::new(nalgebra::Vector3::new(rec.n_cam[0], rec.n_cam[1], rec.n_cam[2]), rec.d_cam).unwrap();
+                let mut shown = 0;
+                for y in 0..h {
+                    for x in 0..w {
+                        let g = seg.get_pixel(x, y)[0] as u32 == focus + 1;
+                        let pv = r.labels.get_pixel(x, y)[0];
+                        let pid = ids.get(&pv).copied();
+                        if g && pid != Some(focus) && shown < 40 {
+                            shown += 1;
+                            let ray = rays.ray(y as usize, x as usize);
+                            eprintln!(
+                                "   miss ({x},{y}) z {:.2} gt {:.2} plane {:.2} pred {:?} normal {:?}",
+                                maps.depth.depth(y as usize, x as usize),
+                                gtd.depth(y as usize, x as usize),
+                                pl.ray_depth(&ray).unwrap_or(-1.0),
+                                pid,
+                                maps.normals.as_ref().map(|n| n.normal(y as usize, x as usize))
+                            );
+                        }
+                    }
+                }
+            }
+            let d = image::imageops::resize(&d, w * 2, h * 2, image::imageops::FilterType::Nearest);
+            d.save(format!("/tmp/dbg/focus_{}_{focus}.png", r.stem)).unwrap();
+        }
+        let mut per: std::collections::BTreeMap<u32, (usize, usize, usize)> = Default::default();
+        let depth =
+            planeforge_core::colmap::DepthMap::read(&dir.join("gt/depth").join(format!("{}.bin", r.planes.image)))
+                .unwrap();
+        for ((p, g), z) in r.labels.as_raw().iter().zip(seg.as_raw()).zip(&depth.0.data) {
+            let pid = ids.get(p).copied();
+            let gid = (*g > 0 && *z <= 50.0).then(|| *g as u32 - 1);
+            if let Some(a) = pid {
+                per.entry(a).or_default().0 += 1;
+            }
+            if let Some(b) = gid {
+                per.entry(b).or_default().1 += 1;
+                if pid == Some(b) {
+                    per.entry(b).or_default().2 += 1;
+                }
+            }
+        }
+        for (id, (pa, g, i)) in per {
+            if pa > 0 || g > 100 {
+                let rec = r.planes.labels.iter().find(|l| l.plane_id == id);
+                eprintln!(
+                    "  plane {id} {:?} pred {pa} gt {g} inter {i} dice {:.3}",
+                    rec.map(|r| r.class.clone()),
+                    2.0 * i as f64 / (pa + g).max(1) as f64
+                );
+            }
+        }
+        eprintln!("{} q {:?}", r.stem, r.planes.quality);
+    }
+}
+
+#[test]
+#[ignore]
+fn debug_one_plane() {
+    use planeforge_core::labels::raster::{labelled_planes, rasterise};
+    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
+    let dir = Path::new(&dirs);
+    let settings = Settings::load(dir).unwrap();
+    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
+    let src0 = SceneSource::new(&scene, scale::Metric::identity());
+    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
+    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
+    let source = SceneSource::new(&scene, metric);
+    let id: u32 = std::env::var("PID").unwrap_or("3333".into()).parse().unwrap();
+    let ki: usize = std::env::var("KEY").unwrap_or("0".into()).parse().unwrap();
+    let key = &keys[ki];
+    let maps = planeforge_core::propagate::source::load_frame(&source, key.frame, false, true).unwrap().unwrap();
+    let lp = labelled_planes(&key.file).into_iter().find(|p| p.plane_id == id).unwrap();
+    let mask = rasterise(&lp, key.file.image_width, key.file.image_height, maps.width(), maps.height());
+    let fit =
+        planeforge_core::fit::fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &settings.fit)
+            .unwrap();
+    eprintln!("fit {:?} ir {} kept {} inl {}", fit.plane_cam.facing_origin(), fit.inlier_ratio, fit.kept, fit.inliers);
+    {
+        let rays = planeforge_core::propagate::rays::Rays::new(&maps.camera).unwrap();
+        let smp = planeforge_core::propagate::plane_map::region_samples(&mask, &maps, &rays, 50.0);
+        let ps = PropagateSettings::default();
+        let (p, m, inl) = planeforge_core::propagate::refit::refit(
+            &smp,
+            &fit.plane_cam,
+            &planeforge_core::colmap::Pose::identity(),
+            nalgebra::Vector3::zeros(),
+            &ps,
+        );
+        eprintln!("refit {:?} inliers {inl} of {} count {}", p, smp.len(), m.count);
+    }
+    let rays = planeforge_core::propagate::rays::Rays::new(&maps.camera).unwrap();
+    let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).unwrap();
+    let g = gt.planes.iter().find(|p| p.id == id).unwrap();
+    let truth = Reconstruction::read(&dir.join("gt/sparse/0")).unwrap();
+    let pose = truth.images.values().find(|i| i.name == source.frames()[key.frame].name).unwrap().cam_from_world;
+    let gp = Plane::new(nalgebra::Vector3::new(g.n[0], g.n[1], g.n[2]), g.d).unwrap().to_cam(&pose).facing_origin();
+    eprintln!("gt {:?}", gp);
+    let nm = maps.normals.as_ref().unwrap();
+    let mut pts = Vec::new();
+    for r in 0..maps.height() {
+        for c in 0..maps.width() {
+            if !fit.inlier_mask.get(r, c) {
+                continue;
+            }
+            let z = maps.depth.depth(r, c) as f64;
+            let x = rays.ray(r, c) * z;
+            let n = nm.normal(r, c);
+            let gdist = gp.signed_distance(&x.into());
+            pts.push((r, c, z, gdist, n));
+        }
+    }
+    for p in pts.iter().step_by((pts.len() / 40).max(1)) {
+        eprintln!("  r {} c {} z {:.2} gt-dist {:.3} n {:?}", p.0, p.1, p.2, p.3, p.4);
+    }
+}
