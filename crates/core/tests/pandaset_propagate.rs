@@ -16,7 +16,9 @@ use planeforge_core::sink::{FrameResult, Sink};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-const ROAD: u32 = 1;
+/// Plane ids of `65.json`: the carriageway and the left lane (which falls away from it towards the
+/// left kerb, so it is its own plane) are both class "road"; the facade.
+const ROAD: [u32; 2] = [1, 3];
 const FACADE: u32 = 2;
 
 fn shared() -> PathBuf {
@@ -75,11 +77,17 @@ fn road_and_facade_follow_the_lidar_classes() {
     // The copy baseline: the key frame's rasterised polygons.
     let (w, h) = (960usize, 540usize);
     let planes = labelled_planes(&keys[0].file);
-    let copy = |id: u32| {
-        let p = planes.iter().find(|p| p.plane_id == id).expect("plane");
-        rasterise(p, 960, 540, w, h)
+    let copy = |ids: &[u32]| {
+        let mut m = planeforge_core::labels::raster::Mask::new(w, h);
+        for id in ids {
+            let p = planes.iter().find(|p| p.plane_id == *id).expect("plane");
+            for (a, b) in m.data.iter_mut().zip(rasterise(p, 960, 540, w, h).data) {
+                *a |= b;
+            }
+        }
+        m
     };
-    let (copy_road, copy_facade) = (copy(ROAD), copy(FACADE));
+    let (copy_road, copy_facade) = (copy(&ROAD), copy(&[FACADE]));
 
     let mut rows = Vec::new();
     for r in &results {
@@ -87,8 +95,10 @@ fn road_and_facade_follow_the_lidar_classes() {
         let sem = image::open(root.join("semantic").join(format!("{stem}.png"))).expect("semantic").into_luma8();
         let maps = source.load(r.frame_index, false).unwrap().unwrap();
         let rays = planeforge_core::propagate::rays::Rays::new(&maps.camera).unwrap();
-        let label_of = |id: u32| r.planes.labels.iter().find(|l| l.plane_id == id).map(|l| l.label as u8);
-        let (lr, lf) = (label_of(ROAD), label_of(FACADE));
+        let labels_of = |ids: &[u32]| -> Vec<u8> {
+            r.planes.labels.iter().filter(|l| ids.contains(&l.plane_id)).map(|l| l.label as u8).collect()
+        };
+        let (lr, lf) = (labels_of(&ROAD), labels_of(&[FACADE]));
         let mut ious = [Iou::default(); 4]; // road ours, road copy, facade ours, facade copy
         for row in 0..h {
             for col in 0..w {
@@ -101,9 +111,9 @@ fn road_and_facade_follow_the_lidar_classes() {
                 let road = (7..=10).contains(&class);
                 let facade = class == 41 && x_cam > 3.0;
                 let pred = r.labels.get_pixel(col as u32, row as u32)[0];
-                ious[0].add(Some(pred) == lr && pred != 0, road);
+                ious[0].add(lr.contains(&pred), road);
                 ious[1].add(copy_road.get(row, col), road);
-                ious[2].add(Some(pred) == lf && pred != 0, facade);
+                ious[2].add(lf.contains(&pred), facade);
                 ious[3].add(copy_facade.get(row, col), facade);
             }
         }

@@ -88,7 +88,10 @@ pub struct PropagateSettings {
     /// Noise of a map normal, degrees: how much the normals weigh against the depths when a plane
     /// is fitted to its inliers (depth noise is taken as a third of the depth tolerance). Default 10.
     pub normal_sigma_deg: f64,
-    /// Estimate normals from depth when a workspace has no normal maps. Default true.
+    /// Estimate normals from depth when a workspace has no normal maps, and test them. Default
+    /// false: normals estimated from sparse depth (LiDAR splats, MVS holes) are too noisy to judge
+    /// single pixels by (on PandaSet they cost a quarter of the facade), so without normal maps
+    /// pixels are judged by depth alone.
     pub normals_from_depth: bool,
     /// A key-frame region is taken as one plane only when at least this fraction of its pixels
     /// with depth lie on its plane (depth within the tolerance, normal within normal_max_deg).
@@ -146,7 +149,7 @@ impl Default for PropagateSettings {
             depth_abs_m: 0.05,
             normal_max_deg: 30.0,
             normal_sigma_deg: 10.0,
-            normals_from_depth: true,
+            normals_from_depth: false,
             min_inlier_ratio: 0.5,
             min_support: 0.08,
             consensus_max_deg: 5.0,
