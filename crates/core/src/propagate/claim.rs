@@ -16,7 +16,7 @@
 //! is the nearest extent along the ray and nothing seen in the depth map is in front of it.
 use super::extent::{self, Span};
 use super::moments::Moments;
-use super::plane_map::PlaneRecord;
+use super::plane_map::{KeyEntry, PlaneMap, PlaneRecord};
 use super::rays::Rays;
 use super::source::FrameMaps;
 use super::PropagateSettings;
@@ -28,13 +28,28 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 /// A plane offered to a target frame.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 pub struct Candidate<'a> {
     /// Index in the plane map.
     pub index: usize,
     pub record: &'a PlaneRecord,
     /// Frame distance to the nearest key frame that offers it.
     pub key_distance: usize,
+    /// The key frames that labelled it, with their metric poses: growth does not enter what they
+    /// saw without labelling it as this plane.
+    pub keys: Vec<(&'a KeyEntry, Pose)>,
+}
+
+/// The candidates of a plan: (plane index, key distance) pairs of `map`, with their key frames.
+pub fn candidates<'a>(map: &'a PlaneMap, planes: &[(usize, usize)], poses: &[Pose]) -> Vec<Candidate<'a>> {
+    planes
+        .iter()
+        .map(|&(i, d)| {
+            let record = &map.planes[i];
+            let keys = record.key_frames.iter().filter_map(|k| map.key(*k)).map(|e| (e, poses[e.frame])).collect();
+            Candidate { index: i, record, key_distance: d, keys }
+        })
+        .collect()
 }
 
 /// The answer for one frame: `labels[i]` = 0 or 1 + the index of the claiming candidate.
@@ -54,7 +69,7 @@ pub struct Claims {
 }
 
 /// Candidate planes in the target camera, with what the per-pixel tests need in f32.
-struct Prepared {
+struct Prepared<'a> {
     plane: Plane,
     n: [f32; 3],
     d: f32,
@@ -64,14 +79,39 @@ struct Prepared {
     u: Vector3<f64>,
     v: Vector3<f64>,
     bounds: [f64; 4],
+    views: Vec<KeyView<'a>>,
+    /// The plane's id and aliases.
+    ids: Vec<u32>,
 }
 
-fn prepare(
-    cands: &[Candidate<'_>],
+/// A key frame of a candidate as seen from the target: target camera → key camera, and what the
+/// key frame saw.
+struct KeyView<'a> {
+    key_from_target: Pose,
+    entry: &'a KeyEntry,
+}
+
+impl KeyView<'_> {
+    /// Whether the key frame saw the target-camera point `x` (in its image, not behind something
+    /// nearer) and labelled it as a plane other than `ids`.
+    fn saw_as_other(&self, x: &Vector3<f64>, ids: &[u32], settings: &PropagateSettings) -> bool {
+        let y = self.key_from_target.rotation * x + self.key_from_target.translation;
+        if !(y.z > 0.0) {
+            return false;
+        }
+        let Ok(p) = self.entry.camera.project(&y) else { return false };
+        let Some(b) = self.entry.seen.block_of(p.x, p.y) else { return false };
+        let (label, far) = (self.entry.seen.label[b], self.entry.seen.far[b] as f64);
+        label != u32::MAX && !ids.contains(&label) && far > 0.0 && y.z <= far + settings.tolerance(far)
+    }
+}
+
+fn prepare<'a>(
+    cands: &[Candidate<'a>],
     pose: &Pose,
     maps: &FrameMaps,
     settings: &PropagateSettings,
-) -> Result<Vec<Prepared>> {
+) -> Result<Vec<Prepared<'a>>> {
     let mut out = Vec::with_capacity(cands.len());
     for c in cands {
         let rec = c.record;
@@ -87,6 +127,12 @@ fn prepare(
             u: pose.rotation * rec.u,
             v: pose.rotation * rec.v,
             bounds: [rec.bounds[0] - g, rec.bounds[1] + g, rec.bounds[2] - g, rec.bounds[3] + g],
+            views: c
+                .keys
+                .iter()
+                .map(|(entry, key_pose)| KeyView { key_from_target: key_pose.compose(&pose.inverse()), entry })
+                .collect(),
+            ids: std::iter::once(rec.id).chain(rec.aliases.iter().copied()).collect(),
         });
     }
     Ok(out)
@@ -255,7 +301,7 @@ const FATTEN_PX: usize = 3;
 fn unfatten(
     out: &mut Claims,
     ext: &[u8],
-    prepared: &[Prepared],
+    prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
     settings: &PropagateSettings,
@@ -373,7 +419,7 @@ fn unfill_occluded(
 fn grow(
     out: &mut Claims,
     ext: &[u8],
-    prepared: &[Prepared],
+    prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
     normals: Option<(&[f32], &[f32], &[f32])>,
@@ -413,9 +459,17 @@ fn grow(
                 return None;
             }
         }
-        let q = Vector3::new(x as f64, y as f64, 1.0) * z as f64 - p.o;
+        let xt = Vector3::new(x as f64, y as f64, 1.0) * z as f64;
+        let q = xt - p.o;
         let (uu, vv) = (q.dot(&p.u), q.dot(&p.v));
-        (uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]).then_some(res / tol)
+        if !(uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]) {
+            return None;
+        }
+        // A key frame of this plane saw the point and labelled it as another plane: not ours.
+        if ext[i] as usize != k + 1 && p.views.iter().any(|v| v.saw_as_other(&xt, &p.ids, settings)) {
+            return None;
+        }
+        Some(res / tol)
     };
     let labels = &mut out.labels;
     // Min-heap of (cost, pixel, label); costs are in [0, 1], so their bits order like the values.

@@ -83,6 +83,62 @@ pub struct KeyEntry {
     pub image_width: u32,
     pub image_height: u32,
     pub planes: Vec<(LabelledPlane, Option<usize>)>,
+    /// What the key frame saw, coarsely: the farthest valid depth of each block of pixels.
+    pub seen: CoarseDepth,
+}
+
+/// What a key frame saw, per `block`×`block` block of its depth map: the farthest valid depth
+/// (metres, 0 = none; a point that projects into the block and is not farther was in view) and
+/// the plane id it labelled there (`u32::MAX` = none).
+#[derive(Clone, Debug, Default)]
+pub struct CoarseDepth {
+    pub block: usize,
+    pub cols: usize,
+    pub rows: usize,
+    pub far: Vec<f32>,
+    pub label: Vec<u32>,
+}
+
+impl CoarseDepth {
+    pub fn new(depth: &planeforge_colmap::DepthMap, block: usize) -> CoarseDepth {
+        let (w, h) = (depth.width(), depth.height());
+        let (cols, rows) = (w.div_ceil(block), h.div_ceil(block));
+        let mut far = vec![0f32; cols * rows];
+        for r in 0..h {
+            for c in 0..w {
+                let z = depth.depth(r, c);
+                let b = &mut far[(r / block) * cols + c / block];
+                if z > *b {
+                    *b = z;
+                }
+            }
+        }
+        CoarseDepth { block, cols, rows, far, label: vec![u32::MAX; cols * rows] }
+    }
+
+    /// Marks the blocks of a labelled region with its plane id.
+    pub fn mark(&mut self, mask: &Mask, plane_id: u32) {
+        for r in 0..mask.height {
+            for c in 0..mask.width {
+                if mask.get(r, c) {
+                    let (br, bc) = (r / self.block, c / self.block);
+                    if br < self.rows && bc < self.cols {
+                        self.label[br * self.cols + bc] = plane_id;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Index of the block of map pixel (x, y), None outside.
+    #[inline]
+    pub fn block_of(&self, x: f64, y: f64) -> Option<usize> {
+        if !(x >= 0.0 && y >= 0.0) {
+            return None;
+        }
+        let (c, r) = (x as usize / self.block, y as usize / self.block);
+        (c < self.cols && r < self.rows).then(|| r * self.cols + c)
+    }
 }
 
 #[derive(Clone, Debug, Default)]
@@ -155,12 +211,14 @@ fn fit_key_frame(
     let (iw, ih) = (key.file.image_width, key.file.image_height);
     let (sx, sy) = (w as f64 / iw as f64, h as f64 / ih as f64);
     let world_from_cam = info.cam_from_world.inverse();
+    let seen = CoarseDepth::new(&maps.depth, 2);
     let mut entry = KeyEntry {
         frame: key.frame,
         camera: maps.camera.clone(),
         image_width: iw,
         image_height: ih,
         planes: Vec::new(),
+        seen,
     };
     let mut out = Vec::new();
     for lp in labelled {
@@ -168,6 +226,7 @@ fn fit_key_frame(
         for i in issues {
             msgs.push(msg(format!("{}: {i}", key.path.display())));
         }
+        entry.seen.mark(&mask, lp.plane_id);
         if mask.count() == 0 {
             entry.planes.push((lp, None));
             continue;

@@ -254,8 +254,8 @@ pub fn propagate(
     })
 }
 
-fn candidates<'a>(map: &'a PlaneMap, plan: &TargetPlan) -> Vec<Candidate<'a>> {
-    plan.planes.iter().map(|&(i, d)| Candidate { index: i, record: &map.planes[i], key_distance: d }).collect()
+fn candidates<'a>(map: &'a PlaneMap, plan: &TargetPlan, poses: &[planeforge_colmap::Pose]) -> Vec<Candidate<'a>> {
+    claim::candidates(map, &plan.planes, poses)
 }
 
 /// Re-estimates every plane from the pixels it claims in all scheduled frames.
@@ -271,13 +271,16 @@ fn refine(
 ) {
     let n = map.planes.len();
     let origins: Vec<_> = map.planes.iter().map(|p| p.origin).collect();
-    let fresh = || origins.iter().map(|o| Moments::new(*o)).collect::<Vec<_>>();
     let map_ref = &*map;
-    let total = plans
+    let poses: Vec<_> = source.frames().iter().map(|f| f.cam_from_world).collect();
+    // Per-frame moments in parallel, summed in frame order so that the result does not depend on
+    // how the work was split (same inputs, same bytes out).
+    let per_frame: Vec<Vec<(usize, Moments)>> = plans
         .par_iter()
-        .fold(fresh, |mut acc, plan| {
+        .map(|plan| {
             let info = &source.frames()[plan.frame];
-            let cands = candidates(map_ref, plan);
+            let cands = candidates(map_ref, plan, &poses);
+            let mut out = Vec::new();
             match load_maps(source, plan.frame, false, settings) {
                 Ok(Some(maps)) => match rays.get(&maps.camera) {
                     Ok(r) => {
@@ -294,9 +297,7 @@ fn refine(
                         ) {
                             note(FrameMessage::for_frame(plan.frame, &info.name, format!("refinement: {e}")));
                         }
-                        for (c, m) in cands.iter().zip(&local) {
-                            acc[c.index].merge(m);
-                        }
+                        out = cands.iter().map(|c| c.index).zip(local).collect();
                     }
                     Err(e) => note(FrameMessage::for_frame(plan.frame, &info.name, format!("refinement: {e}"))),
                 },
@@ -304,14 +305,15 @@ fn refine(
                 Err(e) => note(FrameMessage::for_frame(plan.frame, &info.name, format!("refinement: {e}"))),
             }
             progress(Progress::Step);
-            acc
+            out
         })
-        .reduce(fresh, |mut a, b| {
-            for (x, y) in a.iter_mut().zip(&b) {
-                x.merge(y);
-            }
-            a
-        });
+        .collect();
+    let mut total: Vec<Moments> = origins.iter().map(|o| Moments::new(*o)).collect();
+    for frame in &per_frame {
+        for (i, m) in frame {
+            total[*i].merge(m);
+        }
+    }
     for (i, m) in total.into_iter().enumerate().take(n) {
         let rec = &mut map.planes[i];
         if m.count < 100 {
@@ -352,7 +354,8 @@ fn claim_answer(
     let info = &source.frames()[plan.frame];
     let Some(maps) = load_maps(source, plan.frame, false, settings)? else { return Ok(None) };
     let r = rays.get(&maps.camera)?;
-    let mut cands = candidates(map, plan);
+    let poses: Vec<_> = source.frames().iter().map(|f| f.cam_from_world).collect();
+    let mut cands = candidates(map, plan, &poses);
     if cands.len() > 255 {
         note(FrameMessage::for_frame(
             plan.frame,
