@@ -66,12 +66,8 @@ pub fn sheet(root: &Path, frames: &[usize], panel_width: u32) -> Result<RgbImage
             if v == 0 {
                 Rgb([0, 0, 0])
             } else {
-                let h = mix(v as u64 * 0x9e37);
-                Rgb([
-                    60 + (h & 0xff) as u8 % 196,
-                    60 + ((h >> 8) & 0xff) as u8 % 196,
-                    60 + ((h >> 16) & 0xff) as u8 % 196,
-                ])
+                let h = mix(v as u64);
+                hue((h & 0xffff) as f64 / 65536.0, 0.55 + 0.45 * ((h >> 16) & 0xff) as f64 / 255.0)
             }
         });
         let gt = DenseMap::read(&lay.gt_depth(&name))?;

@@ -70,10 +70,10 @@ pub struct MapNoise {
 pub struct NoiseModel {
     pub geometric: MapNoise,
     pub photometric: MapNoise,
-    /// Per-frame pose noise σ: rotation (degrees) and translation (metres).
+    /// Per-frame pose jitter σ: rotation (degrees) and translation (metres).
     pub rot_deg: f64,
     pub trans_m: f64,
-    /// Random-walk drift σ per frame: degrees and metres.
+    /// σ of the per-frame change of the world drift's rate: degrees and metres.
     pub drift_deg: f64,
     pub drift_m: f64,
     /// Keypoint localisation σ, pixels.
@@ -133,10 +133,10 @@ impl NoiseModel {
                     normal_deg: 10.0,
                     dropout: 0.002,
                 },
-                rot_deg: 0.02,
-                trans_m: 0.004,
-                drift_deg: 0.0,
-                drift_m: 0.0,
+                rot_deg: 0.01,
+                trans_m: 0.002,
+                drift_deg: 0.0002,
+                drift_m: 0.0001,
                 pixel: 0.5,
             },
             NoisePreset::Hard => NoiseModel {
@@ -166,10 +166,10 @@ impl NoiseModel {
                     normal_deg: 18.0,
                     dropout: 0.01,
                 },
-                rot_deg: 0.12,
-                trans_m: 0.04,
-                drift_deg: 0.01,
-                drift_m: 0.004,
+                rot_deg: 0.02,
+                trans_m: 0.003,
+                drift_deg: 0.0006,
+                drift_m: 0.0004,
                 pixel: 0.9,
             },
         }
@@ -355,7 +355,10 @@ pub fn degrade(
     (depth, normal)
 }
 
-/// A pose with noise: small rotation and translation (metres), plus an accumulated drift.
+/// A pose with noise. `drift` is the frame's world drift W (rotation vector, translation in
+/// metres): the model sees the world moved by W, so the pose becomes `pose ∘ W⁻¹` (points seen
+/// around this frame move with it and stay consistent, as after bundle adjustment); on top
+/// comes a small independent jitter.
 pub fn perturb_pose(
     pose: &Pose,
     m: &NoiseModel,
@@ -365,22 +368,27 @@ pub fn perturb_pose(
 ) -> Pose {
     let key = stream(seed, 0x9053, frame as u64);
     let g = |i: i64| gauss3(key, i, 0, 0);
-    let rot = Vector3::new(g(0), g(1), g(2)) * m.rot_deg.to_radians() + drift.0;
-    let tr = Vector3::new(g(3), g(4), g(5)) * m.trans_m + drift.1;
-    Pose { rotation: UnitQuaternion::from_scaled_axis(rot) * pose.rotation, translation: pose.translation + tr }
+    let w_rot = UnitQuaternion::from_scaled_axis(drift.0);
+    let w_inv = Pose { rotation: w_rot.inverse(), translation: -(w_rot.inverse() * drift.1) };
+    let drifted = pose.compose(&w_inv);
+    let rot = Vector3::new(g(0), g(1), g(2)) * m.rot_deg.to_radians();
+    let tr = Vector3::new(g(3), g(4), g(5)) * m.trans_m;
+    Pose { rotation: UnitQuaternion::from_scaled_axis(rot) * drifted.rotation, translation: drifted.translation + tr }
 }
 
-/// Drift random walk state for every frame (zero without drift).
+/// Smooth world drift per frame: a random walk of its rate of change (zero without drift).
 pub fn drift(m: &NoiseModel, seed: u64, frames: usize) -> Vec<(Vector3<f64>, Vector3<f64>)> {
     let mut out = Vec::with_capacity(frames);
-    let mut r = Vector3::zeros();
-    let mut t = Vector3::zeros();
+    let (mut r, mut t) = (Vector3::zeros(), Vector3::zeros());
+    let (mut vr, mut vt) = (Vector3::zeros(), Vector3::zeros());
     for f in 0..frames {
         out.push((r, t));
         let key = stream(seed, 0xd71f, f as u64);
         let g = |i: i64| gauss3(key, i, 0, 0);
-        r += Vector3::new(g(0), g(1), g(2)) * m.drift_deg.to_radians();
-        t += Vector3::new(g(3), g(4), g(5)) * m.drift_m;
+        vr = vr * 0.9 + Vector3::new(g(0), g(1), g(2)) * m.drift_deg.to_radians();
+        vt = vt * 0.9 + Vector3::new(g(3), g(4), g(5)) * m.drift_m;
+        r += vr;
+        t += vt;
     }
     out
 }

@@ -17,6 +17,8 @@ const WINDOW: usize = 12;
 const SEEDS_PER_FRAME: f64 = 160.0;
 /// Farthest matched point, metres.
 const MAX_RANGE: f64 = 70.0;
+/// Observations reprojecting worse than this are dropped, as COLMAP's mapper filters them.
+const MAX_ERROR_PX: f64 = 4.0;
 
 struct Track {
     world: Point3<f64>,
@@ -48,7 +50,11 @@ fn triangulate(camera: &Camera, poses: &[Pose], obs: &[(usize, Vector2<f64>)], s
         b += p * c;
     }
     let mut x = a.try_inverse().map(|inv| Point3::from(inv * b)).unwrap_or(start);
-    for _ in 0..4 {
+    let cost = |x: &Point3<f64>| -> f64 {
+        obs.iter().map(|(f, px)| project(camera, &poses[*f], x).map_or(1e12, |p| (p - px).norm_squared())).sum()
+    };
+    let mut best = cost(&x);
+    for _ in 0..6 {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
         for (f, px) in obs {
@@ -68,10 +74,14 @@ fn triangulate(camera: &Camera, poses: &[Pose], obs: &[(usize, Vector2<f64>)], s
             jtj += j.transpose() * j;
             jtr += j.transpose() * r;
         }
-        match jtj.try_inverse() {
-            Some(inv) => x -= inv * jtr,
-            None => break,
+        let Some(inv) = jtj.try_inverse() else { break };
+        let next = x - inv * jtr;
+        let c = cost(&next);
+        if !(c < best) {
+            break;
         }
+        best = c;
+        x = next;
     }
     x
 }
@@ -164,17 +174,40 @@ pub fn build(
             Image { id, cam_from_world: truth[i], camera_id: camera.id, name: name.clone(), points2d: vec![] },
         );
     }
-    let triangulated: Vec<Point3<f64>> = tracks
-        .par_iter()
-        .map(|t| {
-            let obs: Vec<(usize, Vector2<f64>)> = t.obs.iter().map(|(f, seen, _)| (*f, *seen)).collect();
-            if pixel_sigma == 0.0 && noisy == truth {
-                t.world
-            } else {
-                triangulate(camera, noisy, &obs, t.world)
+    // Triangulate from the noisy poses; drop observations the result explains badly and points
+    // left with fewer than two.
+    let exact = pixel_sigma == 0.0 && noisy == truth;
+    let refined: Vec<Option<(Track, Point3<f64>)>> = tracks
+        .into_par_iter()
+        .map(|mut t| {
+            if exact {
+                let x = t.world;
+                return Some((t, x));
             }
+            for _ in 0..2 {
+                let obs: Vec<(usize, Vector2<f64>)> = t.obs.iter().map(|(f, seen, _)| (*f, *seen)).collect();
+                let x = triangulate(camera, noisy, &obs, t.world);
+                let before = t.obs.len();
+                t.obs.retain(|(f, seen, _)| {
+                    project(camera, &noisy[*f], &x).is_some_and(|p| (p - seen).norm() <= MAX_ERROR_PX)
+                });
+                if t.obs.len() < 2 {
+                    return None;
+                }
+                if t.obs.len() == before {
+                    return Some((t, x));
+                }
+            }
+            let obs: Vec<(usize, Vector2<f64>)> = t.obs.iter().map(|(f, seen, _)| (*f, *seen)).collect();
+            let x = triangulate(camera, noisy, &obs, t.world);
+            let ok = t
+                .obs
+                .iter()
+                .all(|(f, seen, _)| project(camera, &noisy[*f], &x).is_some_and(|p| (p - seen).norm() <= MAX_ERROR_PX));
+            ok.then_some((t, x))
         })
         .collect();
+    let (tracks, triangulated): (Vec<Track>, Vec<Point3<f64>>) = refined.into_iter().flatten().unzip();
     for (k, (t, x)) in tracks.iter().zip(&triangulated).enumerate() {
         let id = k as u64 + 1;
         let mut track = Vec::new();

@@ -110,13 +110,11 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
         Material::Paving { tint } => {
             let size = if tint % 2 == 0 { 0.4 } else { 0.3 };
             let (iu, iv) = ((u / size).floor(), (v / size).floor());
-            let (fu, fv) = (u / size - iu, v / size - iv);
-            let joint = fu < 0.04 || fv < 0.04;
             let tile = 0.85 + 0.3 * unit3(21, iu as i64, iv as i64, tint as i64);
             let base: Rgb = if tint % 3 == 2 { [0.42, 0.38, 0.34] } else { [0.45, 0.45, 0.44] };
-            let sharp = if joint { scale(base, 0.6) } else { scale(base, tile) };
-            let c = mix(scale(base, 0.95), sharp, detail(footprint, size * 0.5));
-            scale(c, 0.9 + 0.15 * value2(22, u * 0.5, v * 0.5))
+            let joint = pulse(u / size, 0.04, footprint / size).max(pulse(v / size, 0.04, footprint / size));
+            let c = mix(scale(base, 1.0 + (tile - 1.0) * detail(footprint, size * 0.5)), scale(base, 0.6), joint);
+            scale(c, 0.8 + 0.3 * fbm2(22 ^ tint as u64, u * 0.6, v * 0.6))
         }
         Material::Kerb => {
             let joint = (u - u.floor()) < 0.015;
@@ -130,14 +128,14 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
             let row = (v / course).floor();
             let shift = if (row as i64) & 1 == 1 { 0.1125 } else { 0.0 };
             let col = ((u + shift) / 0.225).floor();
-            let fu = (u + shift) / 0.225 - col;
-            let fv = v / course - row;
             let mortar_c: Rgb = [0.62, 0.60, 0.56];
             let h = unit3(41 ^ ok, col as i64, row as i64, 0);
-            let brick_c = scale(base, 0.75 + 0.45 * h);
-            let sharp = if fu < 0.045 || fv < 0.14 { mortar_c } else { brick_c };
-            let avg = mix(base, mortar_c, 0.2);
-            let c = mix(avg, sharp, detail(footprint, 0.06));
+            let brick_c = mix(base, scale(base, 0.75 + 0.45 * h), detail(footprint, 0.1));
+            // Mortar coverage of the pixel footprint (box-filtered joints, no moiré).
+            let bed = pulse(v / course, 0.14, footprint / course);
+            let head = pulse((u + shift) / 0.225, 0.045, footprint / 0.225);
+            let m = bed + head - bed * head;
+            let c = mix(brick_c, mortar_c, m);
             scale(c, 0.85 + 0.25 * fbm2(42 ^ ok, u * 0.7, v * 0.7))
         }
         Material::Plaster { tint } => {
@@ -238,6 +236,17 @@ pub fn albedo(material: Material, uv: [f64; 2], object: u32, footprint: f64, roa
             }
         }
     }
+}
+
+/// Fraction of the interval [x − w/2, x + w/2] inside the periodic pulse [k, k + width) (period
+/// 1): a box filter of joint lines over a pixel's footprint `w`.
+#[inline]
+fn pulse(x: f64, width: f64, w: f64) -> f64 {
+    let integral = |t: f64| t.floor() * width + (t - t.floor()).min(width);
+    if w < 1e-6 {
+        return if x - x.floor() < width { 1.0 } else { 0.0 };
+    }
+    ((integral(x + w / 2.0) - integral(x - w / 2.0)) / w).clamp(0.0, 1.0)
 }
 
 /// Painted road markings (0 = asphalt, 1 = paint), anti-aliased by the footprint.
