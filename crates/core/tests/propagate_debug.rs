@@ -108,7 +108,41 @@ fn debug_frames() {
     let sink = Collect(std::sync::Mutex::new(Vec::new()));
     let frames: Vec<usize> =
         std::env::var("FRAMES").unwrap_or("0,3,5,8".into()).split(',').map(|s| s.parse().unwrap()).collect();
-    planeforge_core::propagate::propagate(&source, &keys, &settings.fit, &ps, Some(&frames), &sink, &|_| {}).unwrap();
+    let report =
+        planeforge_core::propagate::propagate(&source, &keys, &settings.fit, &ps, Some(&frames), &sink, &|_| {})
+            .unwrap();
+    let _kept: std::collections::BTreeSet<u32> = report.plane_map.planes.iter().map(|p| p.id).collect();
+    if let Ok(pid) = std::env::var("PID") {
+        let pid: u32 = pid.parse().unwrap();
+        if let Some(p) = report.plane_map.planes.iter().find(|p| p.id == pid) {
+            eprintln!(
+                "record {} {} keys {:?} parts {} regions {:?} plane {:?} fit {:?}",
+                p.id,
+                p.class,
+                p.key_frames,
+                p.extent.len(),
+                p.extent.iter().map(|e| (e.key_frame, e.regions.len(), e.holes.len())).collect::<Vec<_>>(),
+                p.plane,
+                p.fit
+            );
+            for &f in &frames {
+                let maps = source.load(f, false).unwrap().unwrap();
+                let sp = planeforge_core::propagate::extent::project_extent(
+                    &p.extent,
+                    &source.frames()[f].cam_from_world,
+                    &maps.camera,
+                    0.1,
+                )
+                .unwrap();
+                eprintln!("  frame {f}: extent area {}", planeforge_core::propagate::extent::area(&sp));
+            }
+        }
+        for m in &report.messages {
+            if m.message.contains(&format!("plane {pid}")) {
+                eprintln!("  msg {m}");
+            }
+        }
+    }
     for r in sink.0.into_inner().unwrap() {
         let seg = image::open(dir.join("gt/segmentation").join(format!("{}.png", r.stem))).unwrap().into_luma16();
         let (w, h) = (seg.width(), seg.height());

@@ -9,6 +9,11 @@ use planeforge_net::predict::{plane_depth, plane_from_p};
 use planeforge_net::run::{open_trained, read_info, METRICS_FILE};
 use planeforge_net::train::{train, TrainOptions};
 use planeforge_net::NetConfig;
+use std::sync::Mutex;
+
+/// Burn's backend seed is process-wide: two trainings running on parallel test threads would
+/// draw from one generator in an unpredictable interleaving and neither could be reproduced.
+static BACKEND_RNG: Mutex<()> = Mutex::new(());
 
 fn tiny(steps: u64, batch: usize) -> TrainOptions {
     TrainOptions {
@@ -26,6 +31,7 @@ fn tiny(steps: u64, batch: usize) -> TrainOptions {
 
 #[test]
 fn one_batch_is_overfitted() {
+    let _rng = BACKEND_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("export");
     write_export(&data, &Fixture { width: 64, height: 32, frames: 2 });
@@ -61,6 +67,7 @@ fn one_batch_is_overfitted() {
 
 #[test]
 fn a_resumed_run_continues_where_it_stopped() {
+    let _rng = BACKEND_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("export");
     write_export(&data, &Fixture { width: 64, height: 32, frames: 3 });

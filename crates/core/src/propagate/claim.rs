@@ -101,8 +101,13 @@ impl KeyView<'_> {
         }
         let Ok(p) = self.entry.camera.project(&y) else { return false };
         let Some(b) = self.entry.seen.block_of(p.x, p.y) else { return false };
-        let (label, far) = (self.entry.seen.label[b], self.entry.seen.far[b] as f64);
-        label != u32::MAX && !ids.contains(&label) && far > 0.0 && y.z <= far + settings.tolerance(far)
+        let seen = &self.entry.seen;
+        let (label, near, far) = (seen.label[b], seen.near[b] as f64, seen.far[b] as f64);
+        label != u32::MAX
+            && !ids.contains(&label)
+            && far > 0.0
+            && y.z <= far + settings.tolerance(far)
+            && y.z >= near - settings.tolerance(near)
     }
 }
 

@@ -87,14 +87,16 @@ pub struct KeyEntry {
     pub seen: CoarseDepth,
 }
 
-/// What a key frame saw, per `block`×`block` block of its depth map: the farthest valid depth
-/// (metres, 0 = none; a point that projects into the block and is not farther was in view) and
-/// the plane id it labelled there (`u32::MAX` = none).
+/// What a key frame saw, per `block`×`block` block of its depth map: the nearest and farthest
+/// valid depths (metres; `far` = 0 when none) — a point that projects into the block at a depth
+/// between them (within the tolerance) was in view — and the plane id it labelled there
+/// (`u32::MAX` = none).
 #[derive(Clone, Debug, Default)]
 pub struct CoarseDepth {
     pub block: usize,
     pub cols: usize,
     pub rows: usize,
+    pub near: Vec<f32>,
     pub far: Vec<f32>,
     pub label: Vec<u32>,
 }
@@ -104,16 +106,18 @@ impl CoarseDepth {
         let (w, h) = (depth.width(), depth.height());
         let (cols, rows) = (w.div_ceil(block), h.div_ceil(block));
         let mut far = vec![0f32; cols * rows];
+        let mut near = vec![f32::INFINITY; cols * rows];
         for r in 0..h {
             for c in 0..w {
                 let z = depth.depth(r, c);
-                let b = &mut far[(r / block) * cols + c / block];
-                if z > *b {
-                    *b = z;
+                if z > 0.0 {
+                    let i = (r / block) * cols + c / block;
+                    far[i] = far[i].max(z);
+                    near[i] = near[i].min(z);
                 }
             }
         }
-        CoarseDepth { block, cols, rows, far, label: vec![u32::MAX; cols * rows] }
+        CoarseDepth { block, cols, rows, near, far, label: vec![u32::MAX; cols * rows] }
     }
 
     /// Marks the blocks of a labelled region with its plane id.
@@ -234,8 +238,10 @@ fn fit_key_frame(
         let fitted = match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, fit) {
             Ok(f) => f,
             Err(e) => {
-                msgs.push(msg(format!("plane {} ({}): dropped: {e}", lp.plane_id, lp.class)));
-                entry.planes.push((lp, None));
+                // Not fitted here; the plane may still come from key frames where it fits, and
+                // this key frame then offers it too (resolved by id after merging).
+                msgs.push(msg(format!("plane {} ({}): not fitted in this key frame: {e}", lp.plane_id, lp.class)));
+                entry.planes.push((lp, Some(usize::MAX)));
                 continue;
             }
         };
@@ -541,11 +547,22 @@ pub fn build(
         p.update_frame();
     }
     // Resolve each key-frame label to the world plane it became.
-    let index_of = |id: u32| planes.iter().position(|p| p.id == id || p.aliases.contains(&id));
+    let index: BTreeMap<u32, usize> = planes
+        .iter()
+        .enumerate()
+        .flat_map(|(i, p)| std::iter::once(p.id).chain(p.aliases.iter().copied()).map(move |id| (id, i)))
+        .collect();
+    let index_of = |id: u32| index.get(&id).copied();
     for e in &mut entries {
         for (lp, idx) in &mut e.planes {
             if idx.is_some() {
                 *idx = index_of(lp.plane_id);
+                if let Some(i) = *idx {
+                    if !planes[i].key_frames.contains(&e.frame) {
+                        planes[i].key_frames.push(e.frame);
+                        planes[i].key_frames.sort_unstable();
+                    }
+                }
             }
         }
     }

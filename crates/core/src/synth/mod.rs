@@ -166,6 +166,8 @@ pub struct Summary {
     pub mean_reprojection_error_px: f64,
     pub key_frames: usize,
     pub metres_per_unit: f64,
+    /// Share of all pixels per plane class, plus "non-planar" (clutter) and "sky".
+    pub pixel_share: std::collections::BTreeMap<String, f64>,
     pub seconds: f64,
 }
 
@@ -287,6 +289,7 @@ pub fn generate(config: &SynthConfig, out: &Path, progress: &mut dyn FnMut(Progr
     };
     let failed = || failure.lock().map(|f| f.is_some()).unwrap_or(true);
     let mut key_frames = 0;
+    let mut class_pixels = vec![0u64; classes.len() + 2];
     let (tx, rx) = mpsc::sync_channel::<FrameFiles>(2);
     let rx = Mutex::new(rx);
     std::thread::scope(|scope| {
@@ -332,6 +335,17 @@ pub fn generate(config: &SynthConfig, out: &Path, progress: &mut dyn FnMut(Progr
             if synth.is_key_frame(i) {
                 key_frames += 1;
             }
+            let sky = classes.len() + 1;
+            for (p, z) in frame.plane.iter().zip(&frame.depth) {
+                let slot = if *p > 0 {
+                    *p as usize - 1
+                } else if *z > 0.0 {
+                    classes.len()
+                } else {
+                    sky
+                };
+                class_pixels[slot] += 1;
+            }
             if tx.send(FrameFiles { index: i, frame, geo, photo }).is_err() {
                 break;
             }
@@ -359,6 +373,16 @@ pub fn generate(config: &SynthConfig, out: &Path, progress: &mut dyn FnMut(Progr
     };
     settings.save()?;
     progress(Progress::Finished);
+    let total = (n * config.width * config.height) as f64;
+    let mut pixel_share = std::collections::BTreeMap::new();
+    for (slot, count) in class_pixels.iter().enumerate() {
+        let name = match slot {
+            s if s < classes.len() => classes[s],
+            s if s == classes.len() => "non-planar",
+            _ => "sky",
+        };
+        *pixel_share.entry(name.to_string()).or_insert(0.0) += *count as f64 / total;
+    }
     Ok(Summary {
         frames: n,
         width: config.width,
@@ -369,6 +393,7 @@ pub fn generate(config: &SynthConfig, out: &Path, progress: &mut dyn FnMut(Progr
         mean_reprojection_error_px: sparse.model.mean_reprojection_error(),
         key_frames,
         metres_per_unit: synth.metres_per_unit,
+        pixel_share,
         seconds: start.elapsed().as_secs_f64(),
     })
 }

@@ -81,6 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if plans.is_empty() {
         bail!("no target frames in reach of a key frame");
     }
+    let poses: Vec<_> = source.frames().iter().map(|f| f.cam_from_world).collect();
     let (mut load_ms, mut claim_ms, mut classic_ms) = (Vec::new(), Vec::new(), Vec::new());
     let (mut pixels, mut planes) = (0usize, 0usize);
     for plan in &plans {
@@ -90,8 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         load_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let r = rays.get(&maps.camera)?;
         pixels = maps.width() * maps.height();
-        let cands: Vec<Candidate<'_>> =
-            plan.planes.iter().map(|&(i, d)| Candidate { index: i, record: &map.planes[i], key_distance: d }).collect();
+        let cands: Vec<Candidate<'_>> = claim::candidates(&map, &plan.planes, &poses);
         planes += cands.len();
         let t0 = Instant::now();
         let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m)?;
