@@ -60,6 +60,8 @@ if ! command -v cargo >/dev/null 2>&1 && [ -f "$HOME/.cargo/env" ]; then
   # shellcheck disable=SC1091
   . "$HOME/.cargo/env"
 fi
+# The tools above are installed now: tests that need one fail instead of skipping when it is missing.
+export CI="${CI:-true}"
 if [ $# -eq 0 ]; then set -- --workspace --no-fail-fast; fi
 echo "== cargo test $*"
 cargo test "$@"

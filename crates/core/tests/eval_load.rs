@@ -118,3 +118,65 @@ fn bad_input_is_counted_or_refused() {
     let err = evaluate(&out, &dir.path().join("out/planes"), &EvalOptions::default()).unwrap_err().to_string();
     assert!(err.contains("segmentation"), "{err}");
 }
+
+/// The ground-truth restrictions (`gt_plane_ids`, `max_gt_depth`, `min_gt_pixels`) read from
+/// folders equal the same edits made by hand to the in-memory frames, and they change the numbers.
+#[test]
+fn restricted_ground_truth_equals_the_hand_edited_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = street(dir.path());
+    let rays = s.rays();
+    let inputs: Vec<_> = (0..6).map(|k| s.input(k, &rays)).collect();
+    // Every other plane present anywhere in the street counts; a far limit and a size floor too.
+    let present: std::collections::BTreeSet<u16> =
+        inputs.iter().flat_map(|f| f.gt.data.iter().copied()).filter(|&l| l > 0).collect();
+    let ids: std::collections::BTreeSet<u32> = present.iter().step_by(2).map(|&l| u32::from(l) - 1).collect();
+    let all_depths: Vec<f32> = inputs.iter().flat_map(|f| f.gt_depth.clone().unwrap()).filter(|z| *z > 0.0).collect();
+    let far = {
+        let mut z = all_depths.clone();
+        z.sort_by(f32::total_cmp);
+        f64::from(z[z.len() * 3 / 4])
+    };
+    let min_pixels = 40;
+    let opts = EvalOptions {
+        gt_plane_ids: Some(ids.clone()),
+        max_gt_depth: Some(far),
+        min_gt_pixels: min_pixels,
+        ..Default::default()
+    };
+    let disk = evaluate(&dir.path().join("out"), &dir.path().join("gt"), &opts).unwrap();
+    let edited: Vec<_> = inputs
+        .iter()
+        .map(|f| {
+            let mut f = f.clone();
+            let depth = f.gt_depth.clone().unwrap();
+            for (l, z) in f.gt.data.iter_mut().zip(&depth) {
+                if *l > 0 && (!ids.contains(&(u32::from(*l) - 1)) || f64::from(*z) > far) {
+                    *l = 0;
+                }
+            }
+            let mut count = std::collections::HashMap::new();
+            for &l in &f.gt.data {
+                *count.entry(l).or_insert(0usize) += 1;
+            }
+            for l in &mut f.gt.data {
+                if count[l] < min_pixels {
+                    *l = 0;
+                }
+            }
+            f
+        })
+        .collect();
+    let mem = evaluate_frames(&edited, &EvalOptions::default());
+    let plain = evaluate_frames(&inputs, &EvalOptions::default());
+    assert_eq!(disk.frames.len(), 6);
+    let mut changed = false;
+    for ((a, b), c) in disk.frames.iter().zip(&mem.frames).zip(&plain.frames) {
+        assert_eq!((a.gt_planes, a.matched), (b.gt_planes, b.matched));
+        close(a.dice, b.dice, "dice");
+        close(a.abs_rel, b.abs_rel, "abs_rel");
+        close(a.planerecover_seg.map(|s| s.ri), b.planerecover_seg.map(|s| s.ri), "ri");
+        changed |= a.gt_planes < c.gt_planes;
+    }
+    assert!(changed, "the restriction removed no plane");
+}

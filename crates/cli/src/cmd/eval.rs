@@ -1,8 +1,11 @@
 //! `planeforge eval`: compare predicted plane maps and parameters with ground truth.
+use anyhow::bail;
 use anyhow::Context;
 use planeforge_core::atomic::{write_atomic, write_json};
 use planeforge_core::eval::{evaluate_with_progress, EvalOptions, Matching};
-use std::path::PathBuf;
+use planeforge_core::labels::LabelFile;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 
 /// Compare predicted plane maps and parameters with ground truth; print the metrics of
 /// spec/metrics.md (dissertation, PlaneRecover, PlaneRCNN/PlaneTR/PlaneRecTR), each named by variant.
@@ -39,6 +42,37 @@ pub struct Args {
     /// Also print DICE, orientation and offset error and ABS_REL vs distance from the key frame.
     #[arg(long)]
     pub by_key_distance: bool,
+    /// Count only the ground-truth planes that the key-frame label files in DIR name (a project
+    /// folder means its labels/); every other plane of a synthetic gt/ is non-planar. This
+    /// measures a propagation against what its key frames asked for.
+    #[arg(long, value_name = "DIR")]
+    pub only_labelled: Option<PathBuf>,
+    /// Ground-truth planes with fewer pixels than this in a frame count as non-planar there.
+    #[arg(long, value_name = "PIXELS", default_value_t = 0)]
+    pub min_gt_pixels: usize,
+    /// Ground-truth plane pixels farther than this many metres (by the ground-truth depth) count
+    /// as non-planar, as propagation leaves them (the project's `max_depth_m`).
+    #[arg(long, value_name = "METRES")]
+    pub max_gt_depth: Option<f64>,
+}
+
+/// Plane ids named by the label files of `dir` (or of `dir/labels`).
+fn labelled_ids(dir: &Path) -> anyhow::Result<BTreeSet<u32>> {
+    let dir = if dir.join("labels").is_dir() { dir.join("labels") } else { dir.to_path_buf() };
+    let mut ids = BTreeSet::new();
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).with_context(|| format!("reading label folder {}", dir.display()))? {
+        let path = entry.with_context(|| format!("reading label folder {}", dir.display()))?.path();
+        if path.extension().is_some_and(|x| x == "json") {
+            let file = LabelFile::read(&path)?;
+            ids.extend(file.shapes.iter().filter_map(|s| s.plane()));
+            files += 1;
+        }
+    }
+    if ids.is_empty() {
+        bail!("{}: {files} label file(s) name no plane id", dir.display());
+    }
+    Ok(ids)
 }
 
 fn parse_matching(s: &str) -> Result<Matching, String> {
@@ -51,7 +85,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         resize_pred: args.resize_pred,
         strict: args.strict,
         sparse: args.sparse.clone(),
+        gt_plane_ids: args.only_labelled.as_deref().map(labelled_ids).transpose()?,
+        min_gt_pixels: args.min_gt_pixels,
+        max_gt_depth: args.max_gt_depth,
     };
+    if let Some(ids) = &opts.gt_plane_ids {
+        println!("ground truth: the {} planes named by the key-frame labels; others count as non-planar", ids.len());
+    }
+    if let Some(m) = opts.max_gt_depth {
+        println!("ground truth: plane pixels farther than {m} m count as non-planar");
+    }
+    if opts.min_gt_pixels > 0 {
+        println!("ground truth: planes under {} pixels in a frame count as non-planar there", opts.min_gt_pixels);
+    }
     let bar = crate::progress::bar(0, "eval");
     let report = evaluate_with_progress(&args.pred, &args.gt, &opts, &|total| {
         bar.set_length(total as u64);

@@ -17,6 +17,7 @@ use planeforge_colmap::{DepthMap, Reconstruction};
 use planeforge_core::atomic::{read_json, write_atomic, write_json};
 use planeforge_core::eval::{evaluate_frames, EvalOptions, FrameInput, LabelMap, Matching, Rays};
 use planeforge_core::export::resize::{Fit, Resample, Size};
+use planeforge_core::export::sample::DepthSource;
 use planeforge_core::export::{export, ExportOptions, Format, NoProgress};
 use planeforge_core::records::{FramePlanes, GtPlanes, LabelRecord};
 use planeforge_core::synth::{generate, NoisePreset, SynthConfig};
@@ -65,6 +66,16 @@ pub struct RetrainArgs {
     /// Override the fine-tuning steps of the chosen size.
     #[arg(long)]
     pub finetune_steps: Option<u64>,
+    /// Override the pre-training learning rate of the chosen size.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Override the fine-tuning learning rate of the chosen size.
+    #[arg(long)]
+    pub finetune_lr: Option<f64>,
+    /// Depth of street B's training export: `planes` (each labelled pixel gets the depth of its
+    /// propagated plane, the map elsewhere) or `map` (the COLMAP-like map with its holes and noise).
+    #[arg(long, default_value = "planes")]
+    pub depth: String,
     /// Mask pixels without depth in the loss while fine-tuning (PlaneRecover has no mask).
     #[arg(long)]
     pub mask_invalid: bool,
@@ -86,7 +97,11 @@ pub struct Plan {
     pub pretrain_steps: u64,
     pub finetune_steps: u64,
     pub batch: usize,
+    /// Adam learning rate of pre-training and of fine-tuning.
     pub lr: f64,
+    pub finetune_lr: f64,
+    /// Depth source of street B's export.
+    pub depth_b: DepthSource,
     pub seed_a: u64,
     pub seed_b: u64,
     pub focal_scale_b: f64,
@@ -94,7 +109,8 @@ pub struct Plan {
 }
 
 impl Plan {
-    fn new(a: &RetrainArgs) -> Plan {
+    fn new(a: &RetrainArgs) -> anyhow::Result<Plan> {
+        let depth_b: DepthSource = a.depth.parse().map_err(|e: String| anyhow::anyhow!("--depth: {e}"))?;
         let mut p = if a.gpu_size {
             Plan {
                 export_size: [192, 320],
@@ -108,6 +124,8 @@ impl Plan {
                 finetune_steps: 20_000,
                 batch: 4,
                 lr: 1e-4,
+                finetune_lr: 1e-4,
+                depth_b,
                 seed_a: a.seed,
                 seed_b: a.seed + 1,
                 focal_scale_b: 0.8,
@@ -128,6 +146,8 @@ impl Plan {
                 // Ten times PlaneRecover's rate: the CPU run has ~2,000 steps where the original had
                 // 500,000, and the ×0.01 plane head otherwise cannot reach street-scale planes.
                 lr: 1e-3,
+                finetune_lr: 1e-3,
+                depth_b,
                 seed_a: a.seed,
                 seed_b: a.seed + 1,
                 focal_scale_b: 0.8,
@@ -140,7 +160,13 @@ impl Plan {
         if let Some(s) = a.finetune_steps {
             p.finetune_steps = s;
         }
-        p
+        if let Some(lr) = a.lr {
+            p.lr = lr;
+        }
+        if let Some(lr) = a.finetune_lr {
+            p.finetune_lr = lr;
+        }
+        Ok(p)
     }
 }
 
@@ -171,8 +197,10 @@ fn stage<T>(name: &str, f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result
     Ok(r)
 }
 
-fn done(marker: &Path, fresh: bool) -> bool {
-    !fresh && marker.is_file()
+/// A finished stage leaves a marker holding the settings it ran with (`key`, which includes the
+/// keys of the stages it read from); it is reused only while they stay the same.
+fn done(marker: &Path, key: &str, fresh: bool) -> bool {
+    !fresh && std::fs::read_to_string(marker).is_ok_and(|k| k == key)
 }
 
 fn synth_street(
@@ -182,10 +210,11 @@ fn synth_street(
     frames: usize,
     noise: NoisePreset,
     focal_scale: f64,
+    key: &str,
     fresh: bool,
 ) -> anyhow::Result<()> {
     let marker = dir.join(".synth-done");
-    if done(&marker, fresh) {
+    if done(&marker, key, fresh) {
         eprintln!("   reusing {}", dir.display());
         return Ok(());
     }
@@ -208,13 +237,13 @@ fn synth_street(
         }
     })?;
     bar.finish();
-    write_atomic(&marker, b"")?;
+    write_atomic(&marker, key.as_bytes())?;
     Ok(())
 }
 
-fn propagate_street(dir: &Path, fresh: bool) -> anyhow::Result<()> {
+fn propagate_street(dir: &Path, key: &str, fresh: bool) -> anyhow::Result<()> {
     let marker = dir.join(".propagate-done");
-    if done(&marker, fresh) {
+    if done(&marker, key, fresh) {
         eprintln!("   reusing {}/out", dir.display());
         return Ok(());
     }
@@ -228,7 +257,7 @@ fn propagate_street(dir: &Path, fresh: bool) -> anyhow::Result<()> {
         jobs: None,
         json: false,
     })?;
-    write_atomic(&marker, b"")?;
+    write_atomic(&marker, key.as_bytes())?;
     Ok(())
 }
 
@@ -237,10 +266,12 @@ fn export_street(
     out: &Path,
     plan: &Plan,
     test_every: Option<usize>,
+    depth: DepthSource,
+    key: &str,
     fresh: bool,
 ) -> anyhow::Result<()> {
     let marker = out.join(".export-done");
-    if done(&marker, fresh) {
+    if done(&marker, key, fresh) {
         eprintln!("   reusing {}", out.display());
         return Ok(());
     }
@@ -248,6 +279,7 @@ fn export_street(
         format: Format::PlaneRecover,
         size: Some(Size::new(plan.export_size[0], plan.export_size[1])),
         fit: Fit::Crop,
+        depth,
         split: match test_every {
             Some(k) => planeforge_core::export::split::SplitRule::Every(k),
             None => planeforge_core::export::split::SplitRule::None,
@@ -259,30 +291,50 @@ fn export_street(
     };
     let report = export(&[project.to_path_buf()], out, &opts, &NoProgress)?;
     eprintln!("   {} frames: {} train, {} test", report.frames, report.train, report.test);
-    write_atomic(&marker, b"")?;
+    write_atomic(&marker, key.as_bytes())?;
     Ok(())
+}
+
+/// One training stage: its steps, rate, starting weights, loss mask and stage key.
+struct Training {
+    steps: u64,
+    lr: f64,
+    init: Option<PathBuf>,
+    mask: bool,
+    key: String,
+    fresh: bool,
 }
 
 fn train_run(
     export_dir: &Path,
     run: &Path,
     plan: &Plan,
-    steps: u64,
-    init: Option<PathBuf>,
-    mask: bool,
+    t: &Training,
     dev: &planeforge_net::burn::tensor::Device,
 ) -> anyhow::Result<()> {
+    let Training { steps, lr, ref init, mask, ref key, fresh } = *t;
+    // A run folder resumes from its checkpoint only when it was started with the same settings.
+    let key_file = run.join(".stage-key");
+    let same = std::fs::read_to_string(&key_file).is_ok_and(|k| k == key);
+    if run.exists() && (fresh || !same) {
+        std::fs::remove_dir_all(run).with_context(|| format!("removing {}", run.display()))?;
+    }
+    if !run.exists() {
+        write_atomic(&key_file, key.as_bytes())?;
+    } else {
+        eprintln!("   continuing {}", run.display());
+    }
     let data = Export::open(export_dir, Split::Train)?;
     let opts = TrainOptions {
         steps,
         batch: plan.batch,
-        lr: plan.lr,
+        lr,
         net: NetConfig::new(plan.width_factor),
         loss: LossConfig { mask_invalid: mask, ..LossConfig::default() },
         augment: Some(Augment::default()),
         seed: plan.seed_a,
         checkpoint_every: 250,
-        init,
+        init: init.clone(),
         ..TrainOptions::default()
     };
     let bar = crate::progress::bar(steps, "train");
@@ -490,10 +542,7 @@ fn evaluate_run(
             key_distance: None,
         });
     }
-    let report = evaluate_frames(
-        &frames,
-        &EvalOptions { matching: Matching::Hungarian, resize_pred: false, strict: false, sparse: None },
-    );
+    let report = evaluate_frames(&frames, &EvalOptions { matching: Matching::Hungarian, ..Default::default() });
     let metrics = report.metrics();
     let get = |n: &str| metrics.iter().find(|m| m.name == n).and_then(|m| m.value);
     write_json(&pred_out.join("eval.json"), &report.to_json())?;
@@ -535,7 +584,7 @@ pub fn table(rows: &[Row]) -> String {
 
 fn retrain(a: &RetrainArgs) -> anyhow::Result<()> {
     let started = Instant::now();
-    let plan = Plan::new(a);
+    let plan = Plan::new(a)?;
     let dev = device(a.backend.parse::<Backend>()?)?;
     let out = &a.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -544,29 +593,61 @@ fn retrain(a: &RetrainArgs) -> anyhow::Result<()> {
     let (export_a, export_b) = (out.join("export_a"), out.join("export_b"));
     let (run_before, run_after) = (out.join("run_before"), out.join("run_after"));
 
-    stage("synth street A (clean maps)", || {
-        synth_street(&street_a, &plan, plan.seed_a, plan.frames_a, NoisePreset::Clean, 1.0, a.fresh)
-    })?;
-    stage("propagate street A", || propagate_street(&street_a, a.fresh))?;
-    stage("export street A", || export_street(&street_a, &export_a, &plan, None, a.fresh))?;
-    stage("synth street B (COLMAP-like maps, other camera)", || {
-        synth_street(&street_b, &plan, plan.seed_b, plan.frames_b, NoisePreset::Colmap, plan.focal_scale_b, a.fresh)
-    })?;
-    stage("propagate street B", || propagate_street(&street_b, a.fresh))?;
-    stage("export street B", || export_street(&street_b, &export_b, &plan, Some(plan.test_every), a.fresh))?;
+    // What each stage depends on; a stage is redone when its key changes.
+    let street_key = |seed: u64, frames: usize, noise: &str, focal: f64| {
+        serde_json::json!({"seed": seed, "frames": frames, "size": plan.synth_size, "noise": noise,
+            "focal_scale": focal, "keyframe_every": plan.keyframe_every})
+    };
+    let synth_a = street_key(plan.seed_a, plan.frames_a, "clean", 1.0);
+    let synth_b = street_key(plan.seed_b, plan.frames_b, "colmap", plan.focal_scale_b);
+    let export_a_key = serde_json::json!({"street": synth_a, "size": plan.export_size, "depth": "map"});
+    let export_b_key = serde_json::json!({"street": synth_b, "size": plan.export_size, "depth": plan.depth_b,
+        "test_every": plan.test_every});
+    let before_key = serde_json::json!({"data": export_a_key, "steps": plan.pretrain_steps, "lr": plan.lr,
+        "width": plan.width_factor, "batch": plan.batch, "seed": plan.seed_a});
+    let after_key = serde_json::json!({"init": before_key, "data": export_b_key, "steps": plan.finetune_steps,
+        "lr": plan.finetune_lr, "mask_invalid": plan.mask_invalid});
 
-    if a.fresh {
-        for r in [&run_before, &run_after] {
-            if r.exists() {
-                std::fs::remove_dir_all(r).with_context(|| format!("removing {}", r.display()))?;
-            }
-        }
-    }
+    stage("synth street A (clean maps)", || {
+        let key = synth_a.to_string();
+        synth_street(&street_a, &plan, plan.seed_a, plan.frames_a, NoisePreset::Clean, 1.0, &key, a.fresh)
+    })?;
+    stage("propagate street A", || propagate_street(&street_a, &synth_a.to_string(), a.fresh))?;
+    stage("export street A", || {
+        export_street(&street_a, &export_a, &plan, None, DepthSource::Map, &export_a_key.to_string(), a.fresh)
+    })?;
+    stage("synth street B (COLMAP-like maps, other camera)", || {
+        let key = synth_b.to_string();
+        let noise = NoisePreset::Colmap;
+        synth_street(&street_b, &plan, plan.seed_b, plan.frames_b, noise, plan.focal_scale_b, &key, a.fresh)
+    })?;
+    stage("propagate street B", || propagate_street(&street_b, &synth_b.to_string(), a.fresh))?;
+    stage("export street B", || {
+        let key = export_b_key.to_string();
+        export_street(&street_b, &export_b, &plan, Some(plan.test_every), plan.depth_b, &key, a.fresh)
+    })?;
+
     stage("pre-train on street A (before)", || {
-        train_run(&export_a, &run_before, &plan, plan.pretrain_steps, None, false, &dev)
+        let t = Training {
+            steps: plan.pretrain_steps,
+            lr: plan.lr,
+            init: None,
+            mask: false,
+            key: before_key.to_string(),
+            fresh: a.fresh,
+        };
+        train_run(&export_a, &run_before, &plan, &t, &dev)
     })?;
     stage("fine-tune on street B's propagated labels (after)", || {
-        train_run(&export_b, &run_after, &plan, plan.finetune_steps, Some(run_before.clone()), plan.mask_invalid, &dev)
+        let t = Training {
+            steps: plan.finetune_steps,
+            lr: plan.finetune_lr,
+            init: Some(run_before.clone()),
+            mask: plan.mask_invalid,
+            key: after_key.to_string(),
+            fresh: a.fresh,
+        };
+        train_run(&export_b, &run_after, &plan, &t, &dev)
     })?;
 
     let rows = stage("evaluate on street B's held-out frames", || {

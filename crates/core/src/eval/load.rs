@@ -113,6 +113,29 @@ pub fn read_label_png(path: &Path) -> Result<LabelMap> {
     Ok(LabelMap::new(w, h, data))
 }
 
+/// Applies [`EvalOptions::gt_plane_ids`] (to global-id maps only) and
+/// [`EvalOptions::min_gt_pixels`]: the planes that do not count become non-planar.
+fn restrict_gt(gt: &mut LabelMap, opts: &EvalOptions, global_ids: bool) {
+    let ids = opts.gt_plane_ids.as_ref().filter(|_| global_ids);
+    if ids.is_none() && opts.min_gt_pixels == 0 {
+        return;
+    }
+    let mut count = vec![0usize; usize::from(u16::MAX) + 1];
+    for &l in &gt.data {
+        count[usize::from(l)] += 1;
+    }
+    let keep: Vec<bool> = (0..count.len())
+        .map(|l| {
+            l == 0 || (count[l] >= opts.min_gt_pixels.max(1) && ids.is_none_or(|ids| ids.contains(&(l as u32 - 1))))
+        })
+        .collect();
+    for l in &mut gt.data {
+        if !keep[usize::from(*l)] {
+            *l = 0;
+        }
+    }
+}
+
 enum GtKind {
     /// `gt/`: world planes keyed by label (= id + 1), poses and cameras by image stem.
     Synthetic { planes: BTreeMap<u16, Plane>, images: HashMap<String, (Pose, u32, String)> },
@@ -272,7 +295,7 @@ impl Source {
                 fp.width, fp.height, pred.width, pred.height
             ));
         }
-        let gt = read_label_png(&self.gt.join("segmentation").join(format!("{stem}.png")))?;
+        let mut gt = read_label_png(&self.gt.join("segmentation").join(format!("{stem}.png")))?;
         let (w, h) = (gt.width, gt.height);
         if opts.resize_pred && (pred.width, pred.height) != (w, h) {
             pred = pred.resized_nearest(w, h);
@@ -318,6 +341,14 @@ impl Source {
                 (planes, None, rays)
             }
         };
+        if let (Some(limit), Some(depth)) = (opts.max_gt_depth, &gt_depth) {
+            for (l, &z) in gt.data.iter_mut().zip(depth) {
+                if f64::from(z) > limit {
+                    *l = 0;
+                }
+            }
+        }
+        restrict_gt(&mut gt, opts, matches!(self.kind, GtKind::Synthetic { .. }));
         Ok(Ok(FrameInput { stem: stem.to_string(), gt, pred, gt_planes, pred_planes, gt_depth, rays, key_distance }))
     }
 }

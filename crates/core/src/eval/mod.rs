@@ -25,6 +25,7 @@ pub use matching::Matching;
 pub use report::{Curve, EvalReport, KeyDistanceRow, Metric, Skip};
 
 use rayon::prelude::*;
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 
 /// Options of an evaluation, resolved once by the caller.
@@ -40,6 +41,15 @@ pub struct EvalOptions {
     /// A COLMAP model giving camera intrinsics when the ground truth is an `out/`-style folder
     /// (a synthetic `gt/` folder brings its own `sparse/0`).
     pub sparse: Option<PathBuf>,
+    /// Global ids of the ground-truth planes that count (e.g. the planes a project's key frames
+    /// label); the pixels of every other plane of a synthetic `gt/` become non-planar. `None`: all.
+    pub gt_plane_ids: Option<BTreeSet<u32>>,
+    /// A ground-truth plane covering fewer pixels than this in a frame is non-planar there
+    /// (slivers at the image border and far away carry no usable label). 0: every plane counts.
+    pub min_gt_pixels: usize,
+    /// Ground-truth plane pixels farther than this (metres, by the ground-truth depth) are
+    /// non-planar: the product's rule (`max_depth_m`) that far pixels are not part of a plane.
+    pub max_gt_depth: Option<f64>,
 }
 
 /// Scores frames already in memory, in parallel; unscorable frames become counted skips.
