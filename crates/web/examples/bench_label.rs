@@ -30,6 +30,22 @@ fn main() -> anyhow::Result<()> {
     let project = std::sync::Arc::new(project);
     let seed = (w as f64 / 2.0 + 0.5, (h as f64 * 0.78).floor() + 0.5);
 
+    // First click on a frame whose maps nobody has read yet (a fresh server each run).
+    let mut cold = Vec::new();
+    for _ in 0..5 {
+        let fresh = planeforge_web::Project::open(dir.path())?;
+        let t = Instant::now();
+        let a = fresh.fit_seed(0, seed.0, seed.1)?;
+        cold.push(t.elapsed().as_secs_f64() * 1e3);
+        anyhow::ensure!(a.is_some(), "no plane at the seed");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "label.click_to_fit_cold", "width": w, "height": h, "median_ms": median(cold.clone()),
+            "max_ms": cold.iter().cloned().fold(0.0, f64::max), "runs": cold.len(), "target_ms": 100})
+    );
+
+    // Further clicks on the open frame (its maps are in memory, as after the UI opened it).
     let _ = project.fit_seed(0, seed.0, seed.1)?;
     let mut times = Vec::new();
     for _ in 0..7 {
@@ -43,6 +59,41 @@ fn main() -> anyhow::Result<()> {
         serde_json::json!({"bench": "label.click_to_fit", "width": w, "height": h, "median_ms": median(times.clone()),
             "max_ms": times.iter().cloned().fold(0.0, f64::max), "runs": times.len(), "target_ms": 100})
     );
+
+    // Where a click's time goes: reading the maps, growing the plane, its fit statistics, the outline.
+    {
+        let fresh = planeforge_web::Project::open(dir.path())?;
+        let t = Instant::now();
+        let maps = fresh.maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
+        let load_ms = t.elapsed().as_secs_f64() * 1e3;
+        let px =
+            ((seed.0 / w as f64 * maps.width() as f64) as usize, (seed.1 / h as f64 * maps.height() as f64) as usize);
+        let detect = fresh.detect_settings();
+        let t = Instant::now();
+        let (_, mask) =
+            planeforge_core::detect::grow_from_seed(&maps.depth, maps.normals.as_ref(), &maps.camera, px, &detect)
+                .ok_or_else(|| anyhow::anyhow!("no plane at the seed"))?;
+        let grow_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let _ = planeforge_core::fit::fit_region(
+            &mask,
+            &maps.depth,
+            maps.normals.as_ref(),
+            &maps.camera,
+            1.0,
+            &fresh.settings.fit,
+        );
+        let stats_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let polys = planeforge_core::detect::mask_to_polygons(&mask);
+        let outline_ms = t.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "{}",
+            serde_json::json!({"bench": "label.click_to_fit_parts", "map_width": maps.width(), "map_height": maps.height(),
+                "load_maps_ms": load_ms, "grow_ms": grow_ms, "fit_stats_ms": stats_ms, "outline_ms": outline_ms,
+                "mask_pixels": mask.count(), "polygons": polys.len()})
+        );
+    }
 
     // The same through the HTTP API on 127.0.0.1.
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;

@@ -20,6 +20,7 @@ pub fn router(project: Shared) -> Router {
         .route("/ui/{file}", get(ui_file))
         .route("/api/project", get(project_info))
         .route("/api/frames", get(frames))
+        .route("/api/planes", get(planes))
         .route("/api/frames/{stem}/image", get(image))
         .route("/api/frames/{stem}/labels", get(get_labels).put(put_labels))
         .route("/api/frames/{stem}/fit", post(fit))
@@ -92,6 +93,13 @@ async fn frames(State(p): State<Shared>) -> Response {
     }
 }
 
+async fn planes(State(p): State<Shared>) -> Response {
+    match blocking(move || p.planes()).await {
+        Ok(list) => Json(list).into_response(),
+        Err(r) => r,
+    }
+}
+
 async fn image(State(p): State<Shared>, Path(stem): Path<String>) -> Response {
     let i = match frame(&p, &stem) {
         Ok(i) => i,
@@ -116,6 +124,12 @@ async fn get_labels(State(p): State<Shared>, Path(stem): Path<String>) -> Respon
         Ok(i) => i,
         Err(r) => return r,
     };
+    // The UI loads a frame's labels when the frame is opened: read its maps now, so that the
+    // first click-to-fit on it does not wait for them.
+    let warm = p.clone();
+    tokio::task::spawn_blocking(move || {
+        let _ = warm.maps(i);
+    });
     match p.read_labels(i) {
         Ok((Some(bytes), tag)) => {
             ([(header::CONTENT_TYPE, "application/json"), (header::ETAG, tag.as_str())], bytes).into_response()

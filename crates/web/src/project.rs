@@ -13,9 +13,9 @@ use planeforge_core::scale::{self, Metric};
 use planeforge_core::scene::Scene;
 use planeforge_core::settings::Settings;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 pub const REVIEW_FILE: &str = "review.json";
 
@@ -25,7 +25,14 @@ pub struct Project {
     pub metric: Metric,
     /// Serialises check-then-write of label and review files.
     write_lock: Mutex<()>,
+    /// The last frames' maps, most recent first: a person clicks several surfaces of one frame,
+    /// and reading a frame's depth and normal maps costs more than fitting a plane in them. The
+    /// workspace does not change while the server runs.
+    maps_cache: Mutex<VecDeque<(usize, Arc<FrameMaps>)>>,
 }
+
+/// Frames whose maps are kept in memory.
+const MAPS_CACHED: usize = 3;
 
 /// One frame in the strip.
 #[derive(Serialize, Debug, Clone)]
@@ -66,6 +73,15 @@ pub struct FitAnswer {
     pub polygons: Vec<Vec<[f64; 2]>>,
 }
 
+/// A plane as the key frames of the whole sequence name it (plane ids are sequence-wide).
+#[derive(Serialize, Debug, Clone)]
+pub struct SequencePlane {
+    pub plane_id: u32,
+    pub class: String,
+    /// Stems of the key frames that label it.
+    pub frames: Vec<String>,
+}
+
 pub enum PutError {
     Conflict(String),
     Bad(String),
@@ -98,7 +114,7 @@ impl Project {
                 .map(|m| m.0)
                 .unwrap_or_else(|_| Metric::identity())
         };
-        Ok(Project { settings, scene, metric, write_lock: Mutex::new(()) })
+        Ok(Project { settings, scene, metric, write_lock: Mutex::new(()), maps_cache: Mutex::new(VecDeque::new()) })
     }
 
     pub fn source(&self) -> SceneSource<'_> {
@@ -220,6 +236,25 @@ impl Project {
         Ok(etag_of(Some(&bytes)))
     }
 
+    /// Every plane labelled in any key frame, by id; label files that do not parse are skipped
+    /// (GET …/labels of that frame says what is wrong with them).
+    pub fn planes(&self) -> Vec<SequencePlane> {
+        let mut by_id: BTreeMap<u32, SequencePlane> = BTreeMap::new();
+        for i in 0..self.scene.frames.len() {
+            let Ok((Some(bytes), _)) = self.read_labels(i) else { continue };
+            let Ok(file) = serde_json::from_slice::<LabelFile>(&bytes) else { continue };
+            for lp in planeforge_core::labels::raster::labelled_planes(&file) {
+                let e = by_id.entry(lp.plane_id).or_insert_with(|| SequencePlane {
+                    plane_id: lp.plane_id,
+                    class: lp.class.clone(),
+                    frames: Vec::new(),
+                });
+                e.frames.push(self.scene.frames[i].stem.clone());
+            }
+        }
+        by_id.into_values().collect()
+    }
+
     pub fn set_review(&self, index: usize, state: Option<&str>) -> anyhow::Result<()> {
         let _guard = self.write_lock.lock().map_err(|_| anyhow::anyhow!("write lock poisoned"))?;
         let mut review = self.read_review();
@@ -236,12 +271,29 @@ impl Project {
         Ok(())
     }
 
-    pub fn maps(&self, index: usize) -> anyhow::Result<Option<FrameMaps>> {
+    /// A frame's maps in metres (None: the frame has no depth map), from the cache when there.
+    pub fn maps(&self, index: usize) -> anyhow::Result<Option<Arc<FrameMaps>>> {
+        if let Ok(cache) = self.maps_cache.lock() {
+            if let Some((_, m)) = cache.iter().find(|(i, _)| *i == index) {
+                return Ok(Some(m.clone()));
+            }
+        }
         let src = self.source();
-        Ok(propagate::source::load_frame(&src, index, false, self.settings.propagate.normals_from_depth)?)
+        let Some(maps) = propagate::source::load_frame(&src, index, false, self.settings.propagate.normals_from_depth)?
+        else {
+            return Ok(None);
+        };
+        let maps = Arc::new(maps);
+        if let Ok(mut cache) = self.maps_cache.lock() {
+            cache.retain(|(i, _)| *i != index);
+            cache.push_front((index, maps.clone()));
+            cache.truncate(MAPS_CACHED);
+        }
+        Ok(Some(maps))
     }
 
-    fn detect_settings(&self) -> DetectSettings {
+    /// Plane growing and proposals as the project's fit settings configure them.
+    pub fn detect_settings(&self) -> DetectSettings {
         DetectSettings {
             max_depth_m: self.settings.fit.max_depth_m,
             seed: self.settings.fit.seed,

@@ -2,7 +2,7 @@
 use image::{ImageEncoder, RgbaImage};
 use planeforge_colmap::{DepthMap, NormalMap};
 
-/// Colour of label / plane k (k ≥ 1), the same table as the UI's.
+/// Colour of plane id k, the same table as the UI's.
 pub fn colour(k: u32) -> [u8; 3] {
     const TABLE: [[u8; 3]; 10] = [
         [230, 25, 75],
@@ -16,7 +16,7 @@ pub fn colour(k: u32) -> [u8; 3] {
         [210, 245, 60],
         [250, 190, 212],
     ];
-    TABLE[(k.max(1) as usize - 1) % TABLE.len()]
+    TABLE[k as usize % TABLE.len()]
 }
 
 pub fn png(img: &RgbaImage) -> anyhow::Result<Vec<u8>> {

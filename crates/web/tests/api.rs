@@ -55,6 +55,17 @@ fn put_get_round_trip_and_stale_put_conflicts() {
     // The frame is now a key frame in the list.
     let frames = get(addr, "/api/frames").json();
     assert_eq!(frames[1]["state"], "key");
+    // And its plane is in the sequence's plane list, next to those of the other key frames.
+    let planes = get(addr, "/api/planes").json();
+    let mine: Vec<_> = planes
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["frames"].as_array().unwrap().contains(&stem.clone().into()))
+        .collect();
+    assert_eq!(mine.len(), 1, "{planes}");
+    assert_eq!(mine[0]["plane_id"], 1);
+    assert!(planes.as_array().unwrap().iter().any(|p| p["frames"].as_array().unwrap().contains(&"000000".into())));
 }
 
 #[test]

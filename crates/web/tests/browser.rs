@@ -49,7 +49,25 @@ fn label_ui_in_headless_chromium() {
     let id = seg.get_pixel(x, y).0[0] as u32;
     assert!(id > 0, "no plane under the seed");
     let plane = gt.planes.iter().find(|p| p.id == id - 1).expect("gt plane");
+    // Plane ids are sequence-wide: the generated key frames (0 and 4) already use some.
+    let mut used = Vec::new();
+    let mut road_plane = None;
+    for key in ["000000", "000004"] {
+        let f: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join(format!("labels/{key}.json"))).unwrap()).unwrap();
+        for s in f["shapes"].as_array().unwrap() {
+            let id = s["plane_id"].as_u64().unwrap();
+            used.push(id);
+            if s["label"] == "road" && road_plane.is_none() {
+                road_plane = Some(id);
+            }
+        }
+    }
+    let first_free = used.iter().max().unwrap() + 1;
+    let road_plane = road_plane.expect("a road plane in the generated key frames");
     let spec = serde_json::json!({
+        "first_free_plane": first_free,
+        "road_plane": road_plane,
         "stem": stem,
         "seed": [x as f64 + 0.5, y as f64 + 0.5],
         "gt_normal": plane.n,
@@ -74,7 +92,15 @@ fn label_ui_in_headless_chromium() {
     // The saved files are what the UI showed.
     let labels: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join(format!("labels/{stem}.json"))).unwrap()).unwrap();
-    assert!(labels["shapes"].as_array().unwrap().len() >= 2);
+    let shapes = labels["shapes"].as_array().unwrap();
+    assert!(shapes.len() >= 3, "{} shapes saved", shapes.len());
+    let facade: Vec<_> = shapes.iter().filter(|s| s["plane_id"] == first_free).collect();
+    assert_eq!(facade.len(), 2, "the drawn plane: a region and a hole");
+    assert!(facade.iter().all(|s| s["label"] == "facade"));
+    assert_eq!(facade[1]["role"], "hole");
+    let road: Vec<_> = shapes.iter().filter(|s| s["plane_id"] == road_plane).collect();
+    assert!(!road.is_empty() && road.iter().all(|s| s["label"] == "road"));
+    assert_eq!(facade.len() + road.len(), shapes.len());
     let review: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("review.json")).unwrap()).unwrap();
     assert_eq!(review["frames"]["000002"], "rejected");

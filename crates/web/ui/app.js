@@ -5,7 +5,7 @@ const COLOURS = [[230,25,75],[60,180,75],[255,225,25],[0,130,200],[245,130,48],[
 const CLASSES = ['road', 'sidewalk', 'kerb', 'facade', 'window', 'door', 'ramp', 'roof', 'wall', 'ground', 'other'];
 const CLOSE_PX = 9;    // screen distance that snaps to the first vertex / grabs a vertex
 const $ = (id) => document.getElementById(id);
-const colour = (id, a = 1) => { const c = COLOURS[(Math.max(1, id) - 1) % COLOURS.length]; return `rgba(${c[0]},${c[1]},${c[2]},${a})`; };
+const colour = (id, a = 1) => { const c = COLOURS[Math.abs(id) % COLOURS.length]; return `rgba(${c[0]},${c[1]},${c[2]},${a})`; };
 
 const S = {
   info: null, frames: [], index: 0,
@@ -17,6 +17,7 @@ const S = {
   view: { scale: 1, ox: 0, oy: 0 },
   img: null, overlays: { prop: null, depth: null, normals: null },
   fits: new Map(), quality: null,
+  seq: [],                    // planes labelled anywhere in the sequence: [{ plane_id, class, frames }]
   drag: null, pan: null, hover: null, selected: null, mouse: null,
   busy: 0,
 };
@@ -60,11 +61,14 @@ const isHole = (s) => s.role === 'hole';
 function planeIds() {
   const ids = new Set(shapes().map(planeOf));
   for (const id of S.planes.keys()) ids.add(id);
-  return [...ids].filter((i) => i > 0).sort((a, b) => a - b);
+  return [...ids].filter((i) => Number.isInteger(i) && i >= 0).sort((a, b) => a - b);
 }
-function classOf(id) { const s = shapes().find((x) => planeOf(x) === id && !isHole(x)) || shapes().find((x) => planeOf(x) === id); return s ? s.label : (S.planes.get(id)?.cls || 'road'); }
+// A plane nobody has named yet is 'unassigned' (never silently 'road'): its first polygon opens the class picker.
+const UNASSIGNED = 'unassigned';
+function classOf(id) { const s = shapes().find((x) => planeOf(x) === id && !isHole(x)) || shapes().find((x) => planeOf(x) === id); return s ? s.label : (S.planes.get(id)?.cls || UNASSIGNED); }
 function visible(id) { return S.planes.get(id)?.visible !== false; }
-function nextPlaneId() { return Math.max(0, ...planeIds()) + 1; }
+// Plane ids name a surface across the whole sequence: a new plane takes the next id no key frame uses.
+function nextPlaneId() { return Math.max(-1, ...planeIds(), ...S.seq.map((p) => p.plane_id)) + 1; }
 
 function snapshot() { return JSON.stringify(shapes()); }
 function edit(fn) {
@@ -77,6 +81,7 @@ function edit(fn) {
   draw();
 }
 function undo() {
+  if (S.asking) closePicker();
   if (S.drawing && S.drawing.points.length) { S.drawing.points.pop(); if (!S.drawing.points.length) S.drawing = null; draw(); return; }
   if (!S.undo.length) return;
   S.redo.push(snapshot());
@@ -100,11 +105,106 @@ function closePolygon() {
   if (!d || d.points.length < 3) return;
   const pts = d.points.map((p) => [round2(p[0]), round2(p[1])]);
   const id = S.current;
+  const fresh = !shapes().some((s) => planeOf(s) === id);
   const cls = classOf(id);
   edit(() => S.doc.shapes.push(newShape(pts, id, d.hole, cls)));
   S.drawing = null;
   status(`${d.hole ? 'hole' : 'polygon'} with ${pts.length} vertices added to plane ${id}`);
   draw();
+  if (fresh && cls === UNASSIGNED && !d.hole) askClass(id, pts);
+}
+
+// ---- class picker: asked when a plane gets its first polygon ----------------------------------
+
+function setClass(id, cls) {
+  S.planes.set(id, { ...(S.planes.get(id) || {}), cls });
+  for (const s of shapes()) if (planeOf(s) === id) s.label = cls;
+  S.dirty = true;
+}
+
+// The plane's shapes become those of plane `to` of the sequence (same surface, other key frame).
+function joinPlane(id, to, cls) {
+  for (const s of shapes()) if (planeOf(s) === id) { s.plane_id = to; s.group_id = to; s.label = cls; }
+  S.planes.delete(id);
+  S.current = to;
+  S.dirty = true;
+}
+
+// Offers the classes for a new plane (the one its normal suggests preselected: ground-like →
+// road, upright → facade; Enter takes it, 1–9 pick) and the planes other key frames already
+// label, for when this polygon is one of those surfaces seen again. Without a fit at hand the
+// polygon is fitted meanwhile.
+async function askClass(id, pts, planeCam) {
+  const box = $('class-picker');
+  S.asking = { id, suggested: null };
+  box.textContent = '';
+  const title = document.createElement('div');
+  title.textContent = `class of plane #${id}?`;
+  box.appendChild(title);
+  CLASSES.forEach((c, k) => {
+    const b = document.createElement('button');
+    b.dataset.class = c;
+    b.textContent = k < 9 ? `${k + 1} ${c}` : c;
+    b.onclick = () => pickClass(c);
+    box.appendChild(b);
+  });
+  const others = S.seq.filter((p) => p.plane_id !== id && p.frames.some((f) => f !== frame().stem));
+  if (others.length) {
+    const t = document.createElement('div');
+    t.textContent = 'or the same plane as';
+    box.appendChild(t);
+    const list = document.createElement('div');
+    list.className = 'seq';
+    for (const p of others) {
+      const b = document.createElement('button');
+      b.dataset.plane = p.plane_id;
+      b.dataset.cls = p.class;
+      b.textContent = `#${p.plane_id} ${p.class}`;
+      b.title = `labelled in ${p.frames.join(', ')}`;
+      b.style.borderLeft = `6px solid ${colour(p.plane_id)}`;
+      b.onclick = () => pickPlane(p.plane_id, p.class);
+      list.appendChild(b);
+    }
+    box.appendChild(list);
+  }
+  const [sx, sy] = toScreen(pts[0][0], pts[0][1]);
+  const r = canvas.getBoundingClientRect();
+  box.hidden = false;
+  const bw = box.offsetWidth, bh = box.offsetHeight;
+  box.style.left = `${Math.min(Math.max(0, r.left + sx), window.innerWidth - bw - 4)}px`;
+  box.style.top = `${Math.min(Math.max(0, r.top + sy + 12), window.innerHeight - bh - 4)}px`;
+  if (!planeCam) {
+    const fit = await api('POST', stemUrl('fit'), { regions: [pts] });
+    if (fit.ok) planeCam = fit.data.plane_cam;
+  }
+  if (S.asking && S.asking.id === id && planeCam) {
+    const c = guessClass(planeCam);
+    S.asking.suggested = c;
+    for (const b of box.querySelectorAll('button')) b.classList.toggle('suggested', b.dataset.class === c);
+    // Planes of the suggested class first among the sequence's.
+    const list = box.querySelector('.seq');
+    if (list) for (const b of [...list.children].filter((x) => x.dataset.cls === c).reverse()) list.prepend(b);
+  }
+}
+
+function closePicker() { S.asking = null; $('class-picker').hidden = true; }
+
+function pickClass(cls) {
+  if (!S.asking) return;
+  const { id } = S.asking;
+  closePicker();
+  if (cls) setClass(id, cls);
+  refreshSide(); draw();
+  if (cls) status(`plane ${id}: ${cls}`);
+}
+
+function pickPlane(to, cls) {
+  if (!S.asking) return;
+  const { id } = S.asking;
+  closePicker();
+  joinPlane(id, to, cls);
+  refreshSide(); draw();
+  status(`the polygon is plane ${to} (${cls}), as labelled in other key frames`);
 }
 const round2 = (v) => Math.round(v * 100) / 100;
 
@@ -257,8 +357,9 @@ function refreshStrip() {
 }
 
 async function loadFrames() {
-  const r = await api('GET', '/api/frames');
+  const [r, planes] = await Promise.all([api('GET', '/api/frames'), api('GET', '/api/planes')]);
   if (r.ok) { S.frames = r.data; refreshStrip(); }
+  if (planes.ok) S.seq = planes.data;
 }
 
 // ---- frames -----------------------------------------------------------------------------------
@@ -266,10 +367,11 @@ async function loadFrames() {
 async function loadLabels() {
   const r = await api('GET', stemUrl('labels'));
   if (!r.ok) { status(`labels: ${r.data?.error || r.status}`); return; }
+  closePicker();
   S.doc = r.data; S.etag = r.etag; S.dirty = false; S.undo = []; S.redo = []; S.drawing = null; S.proposal = null; S.selected = null;
   S.planes = new Map(); S.fits = new Map();
   const ids = planeIds();
-  S.current = ids.length ? ids[0] : 1;
+  S.current = ids.length ? ids[0] : nextPlaneId();
 }
 
 async function selectFrame(i) {
@@ -309,7 +411,8 @@ async function save() {
   S.etag = r.etag || r.data.etag; S.dirty = false;
   S.fits = new Map((r.data.fits || []).map((f) => [f.plane_id, f]));
   const msg = (r.data.fits || []).map((f) => `#${f.plane_id} ${f.class}: ${f.error ? f.error : fmtFit(f.fit)}`).join(' | ');
-  status(`saved ${shapes().length} shape(s)${msg ? ' — ' + msg : ''}`);
+  const unnamed = planeIds().filter((id) => classOf(id) === UNASSIGNED);
+  status(`saved ${shapes().length} shape(s)${msg ? ' — ' + msg : ''}${unnamed.length ? ` — plane(s) ${unnamed.map((i) => '#' + i).join(', ')} still have no class` : ''}`);
   await loadFrames();
   refreshSide();
   return true;
@@ -371,17 +474,21 @@ async function proposeAll() {
 function acceptProposal() {
   if (!S.proposal) return;
   const props = S.proposal;
+  let first = null;
   edit(() => {
     for (const p of props) {
       const id = nextPlaneId();
       const cls = guessClass(p.plane_cam);
       for (const poly of p.polygons) S.doc.shapes.push(newShape(poly.map((q) => [round2(q[0]), round2(q[1])]), id, false, cls));
       S.current = id;
+      first = first || { id, p };
     }
   });
   S.proposal = null;
   refreshSide(); draw();
-  status(`accepted ${props.length} plane(s)`);
+  status(`accepted ${props.length} plane(s)${props.length > 1 ? ' with guessed classes: correct them in the plane list' : ''}`);
+  // One plane (click-to-fit): ask what it is, its guess preselected.
+  if (props.length === 1 && first.p.polygons.length) askClass(first.id, first.p.polygons[0], first.p.plane_cam);
 }
 
 // A camera-frame normal pointing up/down (y axis) is ground, otherwise a facade; the person corrects it.
@@ -494,11 +601,18 @@ function deleteUnderCursor() {
 }
 
 function setMode(m) { S.mode = m; if (S.drawing) S.drawing.hole = m === 'hole'; refreshSide(); draw(); }
-function newPlane() { const id = nextPlaneId(); S.planes.set(id, { visible: true, cls: 'facade' }); S.current = id; refreshSide(); draw(); status(`plane ${id}: draw its polygons`); }
+function newPlane() { const id = nextPlaneId(); S.planes.set(id, { visible: true }); S.current = id; refreshSide(); draw(); status(`plane ${id}: draw its polygons (its class is asked for when the first one closes)`); }
 
 window.addEventListener('keydown', (e) => {
   if (e.target.tagName === 'SELECT' || e.target.tagName === 'INPUT') return;
   const k = e.key, ctrl = e.ctrlKey || e.metaKey;
+  if (S.asking && !ctrl) {
+    e.preventDefault();
+    if (k === 'Enter') pickClass(S.asking.suggested);
+    else if (k === 'Escape') pickClass(null);
+    else if (/^[1-9]$/.test(k) && CLASSES[Number(k) - 1]) pickClass(CLASSES[Number(k) - 1]);
+    return;
+  }
   if (ctrl && (k === 'z' || k === 'Z')) { e.preventDefault(); if (e.shiftKey) redo(); else undo(); return; }
   if (ctrl && (k === 'y' || k === 'Y')) { e.preventDefault(); redo(); return; }
   if (ctrl && (k === 's' || k === 'S')) { e.preventDefault(); save(); return; }
