@@ -143,6 +143,27 @@ async function main() {
     await page.waitForFunction((s) => document.querySelector(`#strip .cell[data-stem="${s}"]`).dataset.state === 'rejected', spec.review_stem);
     await page.keyboard.press('?');
     await page.screenshot({ path: path.join(shots, '8-rejected-help.png') });
+    await page.keyboard.press('?');
+
+    // Two tabs on the key frame: the second one's save is stale, refused, and the tab reloads.
+    await page.goto(`${url}?frame=${spec.stem}`);
+    await ready();
+    const tab2 = await ctx.newPage();
+    tab2.on('pageerror', (e) => errors.push(String(e)));
+    await tab2.goto(`${url}?frame=${spec.stem}`);
+    await tab2.waitForFunction(() => window.pf && window.pf.ready === true && window.pf.busy === 0);
+    const sel = `#plane-list li[data-plane="${spec.first_free_plane}"] select`;
+    await page.selectOption(sel, 'wall');
+    await page.click('#btn-save');
+    await page.waitForFunction(() => document.getElementById('status').textContent.startsWith('saved'));
+    await tab2.selectOption(sel, 'roof');
+    await tab2.click('#btn-save');
+    await tab2.waitForFunction(() => document.getElementById('status').textContent.includes('changed elsewhere'));
+    await tab2.waitForFunction(() => window.pf.busy === 0);
+    const tab2Label = await tab2.evaluate((id) => window.pf.doc.shapes.find((s) => s.plane_id === id).label, spec.first_free_plane);
+    check(tab2Label === 'wall', `the stale tab shows ${tab2Label}, not the saved labels`);
+    await tab2.screenshot({ path: path.join(shots, '9-stale-tab-reloaded.png') });
+    await tab2.close();
     check(errors.length === 0, `page errors: ${errors.join('; ')}`);
     console.log(JSON.stringify({ ok: true, ...result }));
   } finally {

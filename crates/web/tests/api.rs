@@ -189,3 +189,34 @@ fn propagate_updates_states_and_review_sticks() {
     let bad = request(addr, "PUT", &format!("/api/frames/{stem1}/review"), &[], br#"{"state":"maybe"}"#);
     assert_eq!(bad.status, 400);
 }
+
+#[test]
+fn concurrent_puts_from_one_version_let_exactly_one_win() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 3);
+    let addr = serve(dir.path());
+    let stem = frame_stem(addr, 2);
+    let url = format!("/api/frames/{stem}/labels");
+    let loaded = get(addr, &url).header("etag").expect("etag").to_string();
+    // Eight tabs that all loaded the same version save at once.
+    let threads: Vec<_> = (0..8)
+        .map(|k| {
+            let (url, tag) = (url.clone(), loaded.clone());
+            std::thread::spawn(move || {
+                let poly = vec![[k as f64, 0.0], [k as f64 + 20.0, 0.0], [k as f64 + 20.0, 20.0]];
+                let body = serde_json::to_vec(&label_with(poly, &format!("tab{k}"))).unwrap();
+                let r = request(addr, "PUT", &url, &[("If-Match", &tag)], &body);
+                (k, r.status, r.header("etag").map(str::to_string))
+            })
+        })
+        .collect();
+    let answers: Vec<_> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    let winners: Vec<_> = answers.iter().filter(|a| a.1 == 200).collect();
+    assert_eq!(winners.len(), 1, "{answers:?}");
+    assert!(answers.iter().all(|a| a.1 == 200 || a.1 == 409), "{answers:?}");
+    // Every loser was told the winner's version, and the file is the winner's.
+    let (k, _, tag) = winners[0];
+    assert!(answers.iter().filter(|a| a.1 == 409).all(|a| a.2 == *tag), "{answers:?}");
+    let file: LabelFile = serde_json::from_slice(&get(addr, &url).body).unwrap();
+    assert_eq!(file.shapes[0].label, format!("tab{k}"));
+}

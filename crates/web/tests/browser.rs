@@ -96,7 +96,8 @@ fn label_ui_in_headless_chromium() {
     assert!(shapes.len() >= 3, "{} shapes saved", shapes.len());
     let facade: Vec<_> = shapes.iter().filter(|s| s["plane_id"] == first_free).collect();
     assert_eq!(facade.len(), 2, "the drawn plane: a region and a hole");
-    assert!(facade.iter().all(|s| s["label"] == "facade"));
+    // Picked as facade, renamed "wall" in one tab; the other tab's stale "roof" was refused.
+    assert!(facade.iter().all(|s| s["label"] == "wall"), "{facade:?}");
     assert_eq!(facade[1]["role"], "hole");
     let road: Vec<_> = shapes.iter().filter(|s| s["plane_id"] == road_plane).collect();
     assert!(!road.is_empty() && road.iter().all(|s| s["label"] == "road"));

@@ -358,7 +358,12 @@ function refreshStrip() {
 
 async function loadFrames() {
   const [r, planes] = await Promise.all([api('GET', '/api/frames'), api('GET', '/api/planes')]);
-  if (r.ok) { S.frames = r.data; refreshStrip(); }
+  if (r.ok) {
+    S.frames = r.data;
+    refreshStrip();
+    const f = frame();
+    if (f) $('frame-name').textContent = `${f.name} (${f.state.replace('_', ' ')})`;
+  }
   if (planes.ok) S.seq = planes.data;
 }
 
@@ -433,7 +438,6 @@ async function setReview(state) {
   const r = await api('PUT', stemUrl('review'), { state });
   if (!r.ok) { status(`review: ${r.data?.error || r.status}`); return; }
   await loadFrames();
-  $('frame-name').textContent = `${f.name} (${state})`;
   status(`${f.name}: ${state}`);
 }
 
