@@ -8,6 +8,32 @@ use nalgebra::{Point3, Vector3};
 
 const CELL: f64 = 4.0;
 
+/// The primitives a ray tested most recently. A facade spans many cells; testing it again in
+/// the next cell, with a limit that can only have shrunk, cannot find anything new, so a
+/// repeat is skipped (the image is the same, bit for bit).
+struct Mailbox {
+    ids: [u32; 16],
+    next: usize,
+}
+
+impl Default for Mailbox {
+    fn default() -> Mailbox {
+        Mailbox { ids: [u32::MAX; 16], next: 0 }
+    }
+}
+
+impl Mailbox {
+    #[inline]
+    fn first_visit(&mut self, id: u32) -> bool {
+        if self.ids.contains(&id) {
+            return false;
+        }
+        self.ids[self.next % 16] = id;
+        self.next += 1;
+        true
+    }
+}
+
 pub struct Grid {
     x0: f64,
     y0: f64,
@@ -110,10 +136,14 @@ impl Grid {
             t_end = t_end.min(((self.top - o.z) / dir.z).max(0.0));
         }
         let mut best: Option<Hit> = None;
+        let mut tested = Mailbox::default();
         self.walk(o, dir, t_end, |ids, t_exit| {
             let limit = best.map_or(t_end, |h| h.t);
             let mut limit = limit;
             for &id in ids {
+                if !tested.first_visit(id) {
+                    continue;
+                }
                 if let Some(h) = self.test(street, id, o, dir, limit) {
                     limit = h.t;
                     best = Some(h);
@@ -144,8 +174,9 @@ impl Grid {
             t_end = t_end.min(((self.top - o.z) / dir.z).max(0.0));
         }
         let mut hit = false;
+        let mut tested = Mailbox::default();
         self.walk(o, dir, t_end, |ids, _| {
-            hit = ids.iter().any(|&id| self.test(street, id, o, dir, t_end).is_some());
+            hit = ids.iter().any(|&id| tested.first_visit(id) && self.test(street, id, o, dir, t_end).is_some());
             hit
         });
         hit

@@ -630,7 +630,7 @@ fn clutter(bld: &mut Builder, blk: &Block, side: Side, half_width: f64, kerb: f6
                 solids.push(Solid::Ellipsoid {
                     centre: c,
                     radii: Vector3::new(rad, rad * r.random_range(0.8..1.0), rad * r.random_range(0.75..0.95)),
-                    yaw: r.random_range(0.0..3.14),
+                    yaw: r.random_range(0.0..3.14).into(),
                     material: Material::Foliage { tint },
                 });
             }
@@ -645,7 +645,7 @@ fn clutter(bld: &mut Builder, blk: &Block, side: Side, half_width: f64, kerb: f6
         solids.push(Solid::Ellipsoid {
             centre: head,
             radii: Vector3::new(0.35, 0.2, 0.1),
-            yaw: blk.heading,
+            yaw: blk.heading.into(),
             material: Material::Metal { tint: 2 },
         });
         a += r.random_range(22.0..32.0);
@@ -663,20 +663,20 @@ fn clutter(bld: &mut Builder, blk: &Block, side: Side, half_width: f64, kerb: f6
                 solids.push(Solid::Ellipsoid {
                     centre: c + Vector3::new(0.0, 0.0, 0.66),
                     radii: Vector3::new(len / 2.0, 0.88, 0.44),
-                    yaw,
+                    yaw: yaw.into(),
                     material: Material::CarPaint { tint },
                 });
                 solids.push(Solid::Ellipsoid {
                     centre: c - fwd * (0.08 * len) + Vector3::new(0.0, 0.0, 1.02),
                     radii: Vector3::new(len * 0.3, 0.78, 0.4),
-                    yaw,
+                    yaw: yaw.into(),
                     material: Material::CarCabin { tint },
                 });
                 for (f, s) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
                     solids.push(Solid::Ellipsoid {
                         centre: c + fwd * (f * len * 0.32) + side_v * (s * 0.74) + Vector3::new(0.0, 0.0, 0.33),
                         radii: Vector3::new(0.33, 0.13, 0.33),
-                        yaw,
+                        yaw: yaw.into(),
                         material: Material::Metal { tint: 3 },
                     });
                 }

@@ -243,11 +243,26 @@ impl Panel {
     }
 }
 
+/// A rotation about +z kept as its sine and cosine: every ray tests many solids, and the
+/// trigonometry would otherwise dominate the render.
+#[derive(Clone, Copy, Debug)]
+pub struct Yaw {
+    pub sin: f64,
+    pub cos: f64,
+}
+
+impl From<f64> for Yaw {
+    fn from(angle: f64) -> Yaw {
+        let (sin, cos) = angle.sin_cos();
+        Yaw { sin, cos }
+    }
+}
+
 /// Non-planar clutter.
 #[derive(Clone, Debug)]
 pub enum Solid {
     /// Axis-aligned ellipsoid rotated by `yaw` about +z (a sphere when all radii agree).
-    Ellipsoid { centre: Point3<f64>, radii: Vector3<f64>, yaw: f64, material: Material },
+    Ellipsoid { centre: Point3<f64>, radii: Vector3<f64>, yaw: Yaw, material: Material },
     /// Vertical cylinder with a flat top cap, standing on z = base.
     Cylinder { base: Point3<f64>, radius: f64, height: f64, material: Material },
 }
@@ -271,7 +286,7 @@ impl Solid {
     pub fn intersect(&self, o: &Point3<f64>, dir: &Vector3<f64>, t_max: f64, object: u32) -> Option<Hit> {
         match self {
             Solid::Ellipsoid { centre, radii, yaw, material } => {
-                let (s, c) = yaw.sin_cos();
+                let (s, c) = (yaw.sin, yaw.cos);
                 let rot = |v: Vector3<f64>| Vector3::new(c * v.x + s * v.y, -s * v.x + c * v.y, v.z);
                 let ol = rot(o - centre).component_div(radii);
                 let dl = rot(*dir).component_div(radii);
@@ -428,7 +443,7 @@ mod tests {
         let s = Solid::Ellipsoid {
             centre: Point3::new(10.0, 0.0, 0.0),
             radii: Vector3::new(2.0, 1.0, 1.0),
-            yaw: std::f64::consts::FRAC_PI_2,
+            yaw: std::f64::consts::FRAC_PI_2.into(),
             material: Material::Foliage { tint: 0 },
         };
         // Rotated by 90°: the long axis is along y, so along x the half-extent is 1.
