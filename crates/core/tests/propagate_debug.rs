@@ -302,3 +302,215 @@ fn debug_one_plane() {
         eprintln!("  r {} c {} z {:.2} gt-dist {:.3} n {:?}", p.0, p.1, p.2, p.3, p.4);
     }
 }
+
+/// Where the DICE goes: per class and truth-area bucket, mean DICE and the shares of missed truth
+/// pixels (given to another plane / unclaimed with map depth / unclaimed without) and of wrong
+/// predictions (truth another plane / truth non-planar or beyond max_depth).
+#[test]
+#[ignore]
+fn debug_dice() {
+    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
+    let dir = Path::new(&dirs);
+    if !dir.join("planeforge.toml").exists() {
+        let full = dirs.contains("full");
+        let config = SynthConfig {
+            seed: if full { 1 } else { 3 },
+            frames: std::env::var("NFRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 100 } else { 61 }),
+            width: std::env::var("W").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 1280 } else { 480 }),
+            height: std::env::var("H").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 720 } else { 270 }),
+            noise: NoisePreset::Colmap,
+            keyframe_every: 10,
+            shadows: false,
+            ..SynthConfig::default()
+        };
+        synth::generate(&config, dir, &mut |_| {}).unwrap();
+    }
+    let settings = Settings::load(dir).unwrap();
+    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
+    let src0 = SceneSource::new(&scene, scale::Metric::identity());
+    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
+    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
+    let source = SceneSource::new(&scene, metric);
+    let mut ps = settings.propagate.clone();
+    if let Ok(m) = std::env::var("METHOD") {
+        ps.method = m.parse().unwrap();
+    }
+    let sink = Collect(std::sync::Mutex::new(Vec::new()));
+    let report =
+        planeforge_core::propagate::propagate(&source, &keys, &settings.fit, &ps, None, &sink, &|_| {}).unwrap();
+    let kept: std::collections::BTreeSet<u32> =
+        report.plane_map.planes.iter().flat_map(|p| std::iter::once(p.id).chain(p.aliases.iter().copied())).collect();
+    let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).unwrap();
+    let class_of: HashMap<u32, String> = gt.planes.iter().map(|p| (p.id, p.class.clone())).collect();
+    let key_ids: HashMap<String, std::collections::BTreeSet<u32>> = keys
+        .iter()
+        .map(|k| {
+            let stem = k.path.file_stem().unwrap().to_string_lossy().into_owned();
+            (stem, planeforge_core::labels::raster::labelled_planes(&k.file).iter().map(|p| p.plane_id).collect())
+        })
+        .collect();
+    let max_depth = settings.fit.max_depth_m as f32;
+    let min_area = std::env::var("MIN_AREA").ok().and_then(|v| v.parse().ok()).unwrap_or(51usize);
+    // (class, bucket) → [n, dice, truth, other, nodepth, withdepth, pred, fp_other, fp_none]
+    let mut agg: std::collections::BTreeMap<(bool, String, usize), [f64; 9]> = Default::default();
+    let mut by_dist: std::collections::BTreeMap<i64, (f64, usize)> = Default::default();
+    let mut worst: Vec<(f64, String, u32, usize)> = Vec::new();
+    let mut confusion: std::collections::BTreeMap<(String, String, bool, bool), usize> = Default::default();
+    let mut miss4: std::collections::BTreeMap<String, [usize; 4]> = Default::default();
+    let mut relhist: std::collections::BTreeMap<String, [usize; 10]> = Default::default();
+    let mut results = sink.0.into_inner().unwrap();
+    results.sort_by_key(|r| r.frame_index);
+    for r in &results {
+        let q = &r.planes.quality;
+        let seg = image::open(dir.join("gt/segmentation").join(format!("{}.png", r.stem))).unwrap().into_luma16();
+        let gtd =
+            planeforge_core::colmap::DepthMap::read(&dir.join("gt/depth").join(format!("{}.bin", r.planes.image)))
+                .unwrap();
+        let maps = source.load(r.frame_index, false).unwrap().unwrap();
+        let ids: HashMap<u8, u32> = r.planes.labels.iter().map(|l| (l.label as u8, l.plane_id)).collect();
+        let offered: std::collections::BTreeSet<u32> = q
+            .source_key_frames
+            .iter()
+            .filter_map(|s| key_ids.get(s))
+            .flatten()
+            .copied()
+            .filter(|id| kept.contains(id))
+            .collect();
+        let pose = source.frames()[r.frame_index].cam_from_world;
+        let (w, h) = (maps.width(), maps.height());
+        let rays = planeforge_core::propagate::rays::Rays::new(&maps.camera).unwrap();
+        let mut inside: HashMap<u32, (Vec<bool>, Plane)> = HashMap::new();
+        for p in &report.plane_map.planes {
+            if !offered.contains(&p.id) {
+                continue;
+            }
+            let sp = planeforge_core::propagate::extent::project_extent(&p.extent, &pose, &maps.camera, 0.1).unwrap();
+            let mut m = vec![false; w * h];
+            for s in sp {
+                for c in s.c0..s.c1 {
+                    m[s.row as usize * w + c as usize] = true;
+                }
+            }
+            inside.insert(p.id, (m, p.plane.to_cam(&pose)));
+        }
+        let mut per: HashMap<u32, [usize; 7]> = HashMap::new();
+        for i in 0..seg.as_raw().len() {
+            let p = ids.get(&r.labels.as_raw()[i]).copied();
+            let g = seg.as_raw()[i];
+            let gid = (g > 0 && gtd.0.data[i] <= max_depth).then(|| g as u32 - 1);
+            if let Some(b) = gid {
+                let e = per.entry(b).or_default();
+                e[0] += 1;
+                match p {
+                    Some(a) if a == b => e[1] += 1,
+                    Some(a) => {
+                        e[2] += 1;
+                        let inb = inside.get(&b).map(|m| m.0[i]).unwrap_or(false);
+                        let ina = inside.get(&a).map(|m| m.0[i]).unwrap_or(false);
+                        if q.key_distance != 0 {
+                            let tag =
+                                format!("{}{}", if offered.contains(&b) { "" } else { "(unoffered)" }, class_of[&b]);
+                            *confusion.entry((tag, class_of[&a].clone(), inb, ina)).or_default() += 1;
+                        }
+                    }
+                    None if maps.depth.0.data[i] > 0.0 => {
+                        e[4] += 1;
+                        if let Some((m, pl)) = inside.get(&b) {
+                            let z = maps.depth.0.data[i] as f64;
+                            let zp = pl.ray_depth(&rays.ray(i / w, i % w)).unwrap_or(-1.0);
+                            let pass = (z - zp).abs() <= 0.03 * z + 0.05;
+                            let k = (m[i] as usize) * 2 + pass as usize;
+                            miss4.entry(class_of[&b].clone()).or_default()[k] += 1;
+                            if !pass {
+                                let rel = (z - zp) / (0.03 * z + 0.05);
+                                let bin = (rel.clamp(-5.0, 4.99) + 5.0) as usize;
+                                relhist.entry(class_of[&b].clone()).or_default()[bin] += 1;
+                            }
+                        }
+                    }
+                    None => e[3] += 1,
+                }
+            }
+            if let Some(a) = p {
+                let e = per.entry(a).or_default();
+                e[5] += 1;
+                if gid != Some(a) {
+                    if gid.is_some() {
+                        e[6] += 1;
+                    }
+                }
+            }
+        }
+        for id in &offered {
+            let e = per.get(id).copied().unwrap_or_default();
+            if e[0] < min_area {
+                continue;
+            }
+            let dice = 2.0 * e[1] as f64 / (e[0] + e[5]) as f64;
+            let d = by_dist.entry(q.key_distance).or_default();
+            d.0 += dice;
+            d.1 += 1;
+            let key0 = q.key_distance == 0;
+            let bucket = match e[0] {
+                0..=199 => 0,
+                200..=999 => 1,
+                1000..=4999 => 2,
+                _ => 3,
+            };
+            let a = agg.entry((key0, class_of[id].clone(), bucket)).or_default();
+            let fp_none = e[5] - e[1] - e[6];
+            for (k, v) in [
+                1.0,
+                dice,
+                e[0] as f64,
+                e[2] as f64,
+                e[3] as f64,
+                e[4] as f64,
+                e[5] as f64,
+                e[6] as f64,
+                fp_none as f64,
+            ]
+            .iter()
+            .enumerate()
+            {
+                a[k] += v;
+            }
+            if !key0 {
+                worst.push((dice, r.stem.clone(), *id, e[0]));
+            }
+        }
+    }
+    eprintln!(
+        "DICE by signed key distance: {:?}",
+        by_dist.iter().map(|(k, v)| (*k, (v.0 / v.1 as f64 * 1000.0).round() / 1000.0, v.1)).collect::<Vec<_>>()
+    );
+    eprintln!(
+        "class bucket n dice | miss: other nodepth withdepth (of truth) | fp: other none (of pred) | lost dice-weight"
+    );
+    let total_n: f64 = agg.iter().filter(|(k, _)| !k.0).map(|(_, a)| a[0]).sum();
+    for ((k0, c, b), a) in &agg {
+        eprintln!(
+            "{} {c:9} {b} {:4} {:.3} | {:.3} {:.3} {:.3} | {:.3} {:.3} | {:.4}",
+            if *k0 { "KEY" } else { "   " },
+            a[0],
+            a[1] / a[0],
+            a[3] / a[2],
+            a[4] / a[2],
+            a[5] / a[2],
+            a[7] / a[6].max(1.0),
+            a[8] / a[6].max(1.0),
+            (a[0] - a[1]) / total_n
+        );
+    }
+    for (k, v) in &confusion {
+        if *v > 300 {
+            eprintln!("truth {} given to {} (in truth's extent {}, in pred's extent {}): {v}", k.0, k.1, k.2, k.3);
+        }
+    }
+    eprintln!("missed with depth: [out&fail, out&pass, in&fail, in&pass]: {miss4:?}");
+    eprintln!("residual/tol histogram of failing (-5..5): {relhist:?}");
+    worst.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for w in worst.iter().take(25) {
+        eprintln!("worst {:.3} frame {} plane {} ({}) truth {}", w.0, w.1, w.2, class_of[&w.2], w.3);
+    }
+}

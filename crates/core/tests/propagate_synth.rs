@@ -3,7 +3,24 @@
 //! camera-frame planes, and the default method against the dissertation's.
 //!
 //! The full-size numbers of the README come from `cargo test -p planeforge-core --release --test
-//! propagate_synth -- --ignored --nocapture`; the CI tests run the same measurement on a small street.
+//! propagate_synth -- --ignored --nocapture` (the default `planeforge synth` street: 100 frames at
+//! 1280×720, on which the acceptance numbers are defined); the CI test runs the same measurement on
+//! a smaller street.
+//!
+//! Which planes count, the same rule for both methods: in each non-key frame, every plane that a
+//! key frame reaching the frame labelled and that the key-frame fit kept (the dissertation's rules
+//! drop planes mostly beyond `max_depth_m`, and planes no key frame fits), whose ground truth nearer
+//! than `max_depth_m` covers at least `w·h/2500` pixels of the frame — the size below which the
+//! label tracer draws no polygon, i.e. a part of a plane nobody would label. A plane is matched to
+//! ground truth by its id (ids are stable across the sequence); pixels the method gives another
+//! plane count as misses, a missing plane scores 0.
+//!
+//! Why the CI street is 640×360 and not smaller: DICE is a boundary measure, and the key-frame
+//! polygons are drawn to about a pixel. At 480×270 the windows, reveals and doors that pass the
+//! size rule are mostly under 200 pixels, and there the key frames' own polygons only reach a DICE
+//! of 0.946 against the ground truth — the acceptance bound could not be met by any propagation of
+//! those labels. At 640×360 the key frames' own polygons reach about 0.96, closer to the full-size
+//! street.
 use planeforge_core::colmap::Reconstruction;
 use planeforge_core::propagate::{
     self, load_key_labels, FrameSource, KeyFrameLabels, Method, PropagateSettings, SceneSource,
@@ -282,8 +299,9 @@ fn full_size_numbers() {
 #[test]
 fn small_street_meets_the_acceptance_numbers() {
     let dir = tempfile::tempdir().unwrap();
-    make_street(dir.path(), 61, 480, 270, 3);
-    let rows = measure(dir.path(), 480 * 270 / 2500);
+    // 41 frames: keys 0..=40 every 10th for ±5; keys 0 and 30 reach frames up to 15 away.
+    make_street(dir.path(), 41, 640, 360, 3);
+    let rows = measure(dir.path(), 640 * 360 / 2500);
     let (_, c5, c15) = &rows[0];
     let (_, k5, k15) = &rows[1];
     assert!(c5.dice_within(1, 5) >= 0.95, "claim DICE ±5 {}", c5.dice_within(1, 5));

@@ -93,7 +93,7 @@ struct KeyView<'a> {
 
 impl KeyView<'_> {
     /// Whether the key frame saw the target-camera point `x` (in its image, not behind something
-    /// nearer) and labelled it as a plane other than `ids`.
+    /// nearer) and labelled it as a plane other than `ids`, or cut it out of this plane as a hole.
     fn saw_as_other(&self, x: &Vector3<f64>, ids: &[u32], settings: &PropagateSettings) -> bool {
         let y = self.key_from_target.rotation * x + self.key_from_target.translation;
         if !(y.z > 0.0) {
@@ -103,11 +103,19 @@ impl KeyView<'_> {
         let Some(b) = self.entry.seen.block_of(p.x, p.y) else { return false };
         let seen = &self.entry.seen;
         let (label, near, far) = (seen.label[b], seen.near[b] as f64, seen.far[b] as f64);
-        label != u32::MAX
-            && !ids.contains(&label)
-            && far > 0.0
-            && y.z <= far + settings.tolerance(far)
-            && y.z >= near - settings.tolerance(near)
+        let mut other = label != u32::MAX && !ids.contains(&label);
+        if other {
+            // Behind the other plane as the key frame saw it (a window's edge hidden by its facade,
+            // the far part of a reveal): not seen. Two fitted planes are compared here, so the
+            // margin is a fraction of the map-depth tolerance.
+            if let Some(zq) = self.entry.plane_of.get(&label).and_then(|q| q.ray_depth(&(y / y.z))) {
+                if y.z > zq + 0.25 * settings.tolerance(zq) {
+                    other = false;
+                }
+            }
+        }
+        let cut = ids.contains(&seen.hole_of[b]);
+        (other || cut) && far > 0.0 && y.z <= far + settings.tolerance(far) && y.z >= near - settings.tolerance(near)
     }
 }
 
@@ -292,7 +300,101 @@ pub fn claim_frame(
         grow(&mut out, &ext, &prepared[..k], maps, rays, normals, settings, zmax);
     }
     unfatten(&mut out, &ext, &prepared[..k], maps, rays, settings);
+    if settings.fatten_px > 0 {
+        reclaim_fattened(&mut out, &ext, &prepared[..k], maps, rays, settings, zmax);
+    }
     Ok(out)
+}
+
+/// Undoes foreground fattening over a claimed plane by an occluder no plane claims (a tree, a car,
+/// a pole): MVS gives the pixels next to a depth edge the nearer depth, in a band up to
+/// `fatten_px` wide on the background side. An unclaimed pixel with a depth in front of plane A
+/// whose square neighbourhood of that radius reaches solid ground of A (two consecutive claimed
+/// pixels with depth along one of the 8 directions, the first within the radius) is that band and
+/// belongs to A. Requiring two consecutive pixels keeps the scattered band pixels that escaped the
+/// fattening (and were claimed directly) from pulling the edge into the occluder itself.
+fn reclaim_fattened(
+    out: &mut Claims,
+    ext: &[u8],
+    prepared: &[Prepared<'_>],
+    maps: &FrameMaps,
+    rays: &Rays,
+    settings: &PropagateSettings,
+    zmax: f32,
+) {
+    let (w, h) = (out.width as isize, out.height as isize);
+    let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    let reach = settings.fatten_px as isize;
+    let solid = |labels: &[u8], rr: isize, cc: isize, lab: u8| -> bool {
+        if rr < 0 || cc < 0 || rr >= h || cc >= w {
+            return false;
+        }
+        let j = (rr * w + cc) as usize;
+        labels[j] == lab && depth[j] > 0.0
+    };
+    let mut fix = Vec::new();
+    for r in 0..h {
+        let (xs, ys) = rays.row(r as usize);
+        for c in 0..w {
+            let i = (r * w + c) as usize;
+            let z = depth[i];
+            if out.labels[i] != 0 || !(z > 0.0 && z <= zmax) {
+                continue;
+            }
+            let tol = rel * z + abs;
+            let mut found: Option<(isize, u8)> = None;
+            for (dr, dc) in [(0isize, -1isize), (0, 1), (-1, 0), (1, 0), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
+                for step in 1..=reach {
+                    let (rr, cc) = (r + dr * step, c + dc * step);
+                    if rr < 0 || cc < 0 || rr >= h || cc >= w {
+                        break;
+                    }
+                    let lab = out.labels[(rr * w + cc) as usize];
+                    if lab != 0 && solid(&out.labels, rr, cc, lab) && solid(&out.labels, rr + dr, cc + dc, lab) {
+                        if found.is_none_or(|(s, _)| step < s) {
+                            found = Some((step, lab));
+                        }
+                        break;
+                    }
+                }
+            }
+            let Some((_, lab)) = found else { continue };
+            let k = lab as usize - 1;
+            let p = &prepared[k];
+            let (x, y) = (xs[c as usize], ys.at(c as usize));
+            let a = p.n[0] * x + p.n[1] * y + p.n[2];
+            if !(a < 0.0) {
+                continue;
+            }
+            let zp = -p.d / a;
+            if !(zp <= zmax && z < zp - tol) {
+                continue;
+            }
+            let e = ext[i];
+            let ours = if e as usize == k + 1 {
+                true
+            } else if e == 0 {
+                let xt = Vector3::new(x as f64, y as f64, 1.0) * zp as f64;
+                let q = xt - p.o;
+                let (uu, vv) = (q.dot(&p.u), q.dot(&p.v));
+                uu >= p.bounds[0]
+                    && uu <= p.bounds[1]
+                    && vv >= p.bounds[2]
+                    && vv <= p.bounds[3]
+                    && !p.views.iter().any(|v| v.saw_as_other(&xt, &p.ids, settings))
+            } else {
+                false
+            };
+            if ours {
+                fix.push((i, lab));
+            }
+        }
+    }
+    for (i, l) in fix {
+        out.labels[i] = l;
+        out.grown[l as usize - 1] += 1;
+    }
 }
 
 /// How far (pixels) MVS may bleed a foreground depth over a background surface.

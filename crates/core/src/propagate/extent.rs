@@ -29,6 +29,8 @@ pub struct ExtentPart {
     pub key_frame: usize,
     pub regions: Vec<Vec<Vector3<f64>>>,
     pub holes: Vec<Vec<Vector3<f64>>>,
+    /// The holes that are openings in the plane: cut out of every part of the extent.
+    pub openings: Vec<Vec<Vector3<f64>>>,
 }
 
 /// A horizontal run of pixels [c0, c1) of one row.
@@ -258,7 +260,14 @@ pub fn spans_of(regions: &[Vec<[f64; 2]>], holes: &[Vec<[f64; 2]>], width: usize
 pub fn project_extent(parts: &[ExtentPart], cam_from_world: &Pose, camera: &Camera, near: f64) -> Result<Vec<Span>> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut all = Vec::new();
+    let mut cut = Vec::new();
     for part in parts {
+        for p in &part.openings {
+            let q = project_polygon(p, cam_from_world, camera, near)?;
+            if q.len() >= 3 {
+                polygon_spans(&q, w, h, &mut cut);
+            }
+        }
         let mut regions = Vec::with_capacity(part.regions.len());
         for p in &part.regions {
             let q = project_polygon(p, cam_from_world, camera, near)?;
@@ -278,7 +287,11 @@ pub fn project_extent(parts: &[ExtentPart], cam_from_world: &Pose, camera: &Came
         }
         all.extend(spans_of(&regions, &holes, w, h));
     }
-    Ok(union(all))
+    let all = union(all);
+    if cut.is_empty() {
+        return Ok(all);
+    }
+    Ok(subtract(&all, &union(cut)))
 }
 
 /// Number of pixels in sorted, merged spans.

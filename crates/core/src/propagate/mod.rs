@@ -132,6 +132,11 @@ pub struct PropagateSettings {
     /// Review a frame when a plane of its key frames covers less than this of its predicted
     /// visible area (claim only). Default 0.5.
     pub review_min_coverage: f64,
+    /// How far (pixels of the map) the depth maps bleed a foreground depth over the background at
+    /// a depth edge (PatchMatch windows straddling the edge take the nearer surface). Such a band
+    /// in front of a claimed plane, next to solid ground of that plane, is given to the plane.
+    /// 0 = off. Default 2.
+    pub fatten_px: usize,
     /// Classic: radius (pixels) of the morphological closing of each plane's mask. Default 3.
     pub close_radius: u8,
     /// Classic: remove pixels whose geometric and photometric depths differ by more than this
@@ -164,6 +169,7 @@ impl Default for PropagateSettings {
             review_residual_m: 0.1,
             review_rel: 0.01,
             review_min_coverage: 0.5,
+            fatten_px: 2,
             close_radius: 3,
             photometric_rel: 0.05,
         }

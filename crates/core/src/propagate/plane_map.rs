@@ -83,6 +83,10 @@ pub struct KeyEntry {
     pub image_width: u32,
     pub image_height: u32,
     pub planes: Vec<(LabelledPlane, Option<usize>)>,
+    /// Per plane id: which of its hole polygons are openings (see [`hole_openings`]).
+    pub openings: BTreeMap<u32, Vec<bool>>,
+    /// Per labelled plane id (and alias): its world plane in this key camera, once resolved.
+    pub plane_of: BTreeMap<u32, Plane>,
     /// What the key frame saw, coarsely: the farthest valid depth of each block of pixels.
     pub seen: CoarseDepth,
 }
@@ -99,6 +103,9 @@ pub struct CoarseDepth {
     pub near: Vec<f32>,
     pub far: Vec<f32>,
     pub label: Vec<u32>,
+    /// The plane id whose hole polygon covers the block (`u32::MAX` = none): the labeller cut it
+    /// out of that plane (a window too small to label, a door of another plane).
+    pub hole_of: Vec<u32>,
 }
 
 impl CoarseDepth {
@@ -117,7 +124,29 @@ impl CoarseDepth {
                 }
             }
         }
-        CoarseDepth { block, cols, rows, near, far, label: vec![u32::MAX; cols * rows] }
+        CoarseDepth {
+            block,
+            cols,
+            rows,
+            near,
+            far,
+            label: vec![u32::MAX; cols * rows],
+            hole_of: vec![u32::MAX; cols * rows],
+        }
+    }
+
+    /// Marks the blocks of a plane's hole polygons with its id.
+    pub fn mark_holes(&mut self, holes: &Mask, plane_id: u32) {
+        for r in 0..holes.height {
+            for c in 0..holes.width {
+                if holes.get(r, c) {
+                    let (br, bc) = (r / self.block, c / self.block);
+                    if br < self.rows && bc < self.cols {
+                        self.hole_of[br * self.cols + bc] = plane_id;
+                    }
+                }
+            }
+        }
     }
 
     /// Marks the blocks of a labelled region with its plane id.
@@ -222,6 +251,8 @@ fn fit_key_frame(
         image_width: iw,
         image_height: ih,
         planes: Vec::new(),
+        openings: BTreeMap::new(),
+        plane_of: BTreeMap::new(),
         seen,
     };
     let mut out = Vec::new();
@@ -231,6 +262,15 @@ fn fit_key_frame(
             msgs.push(msg(format!("{}: {i}", key.path.display())));
         }
         entry.seen.mark(&mask, lp.plane_id);
+        if !lp.holes.is_empty() {
+            let cut = LabelledPlane {
+                plane_id: lp.plane_id,
+                class: lp.class.clone(),
+                regions: lp.holes.clone(),
+                holes: Vec::new(),
+            };
+            entry.seen.mark_holes(&crate::labels::raster::rasterise(&cut, iw, ih, w, h), lp.plane_id);
+        }
         if mask.count() == 0 {
             entry.planes.push((lp, None));
             continue;
@@ -246,8 +286,10 @@ fn fit_key_frame(
             }
         };
         let plane_cam = fitted.plane_cam.facing_origin();
+        let openings = hole_openings(&lp, (iw, ih), &maps, &rays, &plane_cam, settings);
         let part = match lift_part(
             &lp,
+            &openings,
             key.frame,
             (sx, sy),
             &maps.camera,
@@ -293,16 +335,64 @@ fn fit_key_frame(
                 100.0 * support
             )));
         }
+        entry.openings.insert(lp.plane_id, openings);
         out.push(KeyPlane { frame: key.frame, label: lp.clone(), plane, part, moments, fit: kf, reliable });
         entry.planes.push((lp, Some(usize::MAX))); // resolved after merging
     }
     (Some((entry, out)), msgs)
 }
 
+/// Which hole polygons of a labelled plane are openings in it (a window or door cut out of a
+/// facade) rather than something in front of it (a tree): the pixels with depth inside the hole
+/// mostly lie on or behind the plane. An opening is cut out of the plane's whole extent, also
+/// where another key frame's polygon (drawn when the opening was too small to cut) covers it; an
+/// occluder only hides the plane from this key frame.
+pub fn hole_openings(
+    lp: &LabelledPlane,
+    (iw, ih): (u32, u32),
+    maps: &FrameMaps,
+    rays: &super::rays::Rays,
+    plane_cam: &Plane,
+    settings: &PropagateSettings,
+) -> Vec<bool> {
+    let (w, h) = (maps.width(), maps.height());
+    lp.holes
+        .iter()
+        .map(|hole| {
+            let one = LabelledPlane {
+                plane_id: lp.plane_id,
+                class: String::new(),
+                regions: vec![hole.clone()],
+                holes: vec![],
+            };
+            let mask = crate::labels::raster::rasterise(&one, iw, ih, w, h);
+            let (mut behind, mut front) = (0usize, 0usize);
+            for r in 0..h.min(mask.height) {
+                for c in 0..w.min(mask.width) {
+                    let z = maps.depth.depth(r, c) as f64;
+                    if !(mask.get(r, c) && z > 0.0) {
+                        continue;
+                    }
+                    let Some(zp) = plane_cam.ray_depth(&rays.ray(r, c)) else { continue };
+                    if z >= zp - settings.tolerance(z) {
+                        behind += 1;
+                    } else {
+                        front += 1;
+                    }
+                }
+            }
+            behind > 0 && behind >= 2 * front
+        })
+        .collect()
+}
+
 /// A labelled plane's polygons (label-image coordinates, scaled by `scale` to the map) lifted onto
-/// `plane_cam` in the key camera and moved into the world frame.
+/// `plane_cam` in the key camera and moved into the world frame; `openings` flags the holes that
+/// are openings.
+#[allow(clippy::too_many_arguments)]
 fn lift_part(
     lp: &LabelledPlane,
+    openings: &[bool],
     key_frame: usize,
     scale: (f64, f64),
     camera: &Camera,
@@ -322,12 +412,21 @@ fn lift_part(
         }
         Ok(v)
     };
-    Ok(ExtentPart { key_frame, regions: lift(&lp.regions)?, holes: lift(&lp.holes)? })
+    let open: Vec<Vec<[f64; 2]>> = lp.holes.iter().zip(openings).filter(|(_, &o)| o).map(|(h, _)| h.clone()).collect();
+    Ok(ExtentPart { key_frame, regions: lift(&lp.regions)?, holes: lift(&lp.holes)?, openings: lift(&open)? })
 }
 
 /// Lifts every plane's key-frame polygons again onto its current plane (after the plane was
 /// refitted), so that extents lie exactly on the planes they bound.
 pub fn relift(map: &mut PlaneMap, poses: &[Pose], max_depth: f64) {
+    for key in map.keys.iter_mut() {
+        key.plane_of.clear();
+        for (lp, idx) in &key.planes {
+            if let Some(rec) = idx.and_then(|i| map.planes.get(i)) {
+                key.plane_of.insert(lp.plane_id, rec.plane.to_cam(&poses[key.frame]).facing_origin());
+            }
+        }
+    }
     for p in map.planes.iter_mut() {
         let mut parts = Vec::new();
         for key in map.keys.iter().filter(|k| p.key_frames.contains(&k.frame)) {
@@ -339,7 +438,8 @@ pub fn relift(map: &mut PlaneMap, poses: &[Pose], max_depth: f64) {
                 if lp.plane_id != p.id && !p.aliases.contains(&lp.plane_id) || idx.is_none() {
                     continue;
                 }
-                match lift_part(lp, key.frame, scale, &key.camera, pose, &plane_cam, max_depth) {
+                let openings = key.openings.get(&lp.plane_id).map(Vec::as_slice).unwrap_or(&[]);
+                match lift_part(lp, openings, key.frame, scale, &key.camera, pose, &plane_cam, max_depth) {
                     Ok(part) if !part.regions.is_empty() => parts.push(part),
                     _ => {}
                 }
@@ -500,6 +600,12 @@ pub fn build(
             let (a, b) = (&records[i], &records[j]);
             if a.key_frames.iter().any(|k| b.key_frames.contains(k)) {
                 continue; // a person told them apart in one key frame
+            }
+            if a.class != b.class {
+                // A door and the facade it is set into, or a window and a door of one wall, are
+                // parallel and, seen from far, within the depth tolerance of each other; a person
+                // who gave them different classes told them apart.
+                continue;
             }
             if angle_deg(&a.plane, &b.plane) > settings.merge_max_deg {
                 continue;
