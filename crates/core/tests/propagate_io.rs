@@ -60,6 +60,8 @@ fn writes_consistent_out_files_and_reports_bad_input() {
     odd.shapes.push(shape("facade", &[[500.0, 500.0], [600.0, 500.0], [600.0, 600.0]], 90_001));
     odd.shapes.push(shape("facade", &[[10.0, 10.0], [20.0, 20.0], [30.0, 30.0]], 90_002));
     odd.shapes.push(shape("facade", &[[80.0, 0.0], [110.0, 0.0], [110.0, 2.0], [80.0, 2.0]], 90_003));
+    // A bow-tie over the road: filled even-odd, reported, and still fitted.
+    odd.shapes.push(shape("road", &[[60.0, 90.0], [130.0, 105.0], [130.0, 90.0], [60.0, 105.0]], 90_004));
     odd.write(&dir.join("labels/000010.json")).unwrap();
     for kind in ["geometric", "photometric"] {
         std::fs::remove_file(dir.join(format!("colmap/stereo/depth_maps/000003.png.{kind}.bin"))).unwrap();
@@ -74,6 +76,11 @@ fn writes_consistent_out_files_and_reports_bad_input() {
     assert!(has("not_a_frame.json"), "{text:#?}");
     assert!(has("plane 90001") && has("outside the image"), "{text:#?}");
     assert!(has("plane 90002") && has("degenerate"), "{text:#?}");
+    let about = |id: &str, needle: &str| text.iter().any(|t| t.contains(id) && t.contains(needle));
+    assert!(about("plane 90003", "valid depth") || about("plane 90003", "not fitted"), "{text:#?}");
+    assert!(about("plane 90004", "intersects itself"), "{text:#?}");
+    // Every message about a frame names it.
+    assert!(report.messages.iter().all(|m| m.frame.is_none() || !m.name.is_empty()), "{text:#?}");
     assert!(has("000003.png: no depth map"), "{text:#?}");
     // Every other frame is written (12 frames, keys 0, 5, 10 reach all of them).
     assert_eq!(report.frames_scheduled, 12);
