@@ -1,5 +1,6 @@
 //! Responsiveness of the labelling server on a 1280×720 synthetic street: click-to-fit (in
-//! process and through HTTP) and propagation of one key frame to its 10 following frames.
+//! process and through HTTP, first click on a frame and further ones, and where its time goes),
+//! "propose planes", and propagation of one key frame to its 10 following frames.
 //! Prints one JSON line per measurement. `cargo run --release -p planeforge-web --example bench_label`
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
 use std::io::{Read, Write};
@@ -48,24 +49,55 @@ fn main() -> anyhow::Result<()> {
     // Further clicks on the open frame (its maps are in memory, as after the UI opened it).
     let _ = project.fit_seed(0, seed.0, seed.1)?;
     let mut times = Vec::new();
+    let mut cpu = Vec::new();
     for _ in 0..7 {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_ms());
         let a = project.fit_seed(0, seed.0, seed.1)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        cpu.push(cpu_ms() - c);
         anyhow::ensure!(a.is_some(), "no plane at the seed");
     }
+    // The proposal is still the true plane: normal error against the ground-truth plane under the seed.
+    let err_deg = {
+        let a = project.fit_seed(0, seed.0, seed.1)?.ok_or_else(|| anyhow::anyhow!("no plane at the seed"))?;
+        let gt: planeforge_core::records::GtPlanes =
+            serde_json::from_slice(&std::fs::read(dir.path().join("gt/planes.json"))?)?;
+        let seg = image::open(dir.path().join("gt/segmentation/000000.png"))?.to_luma16();
+        let id = seg.get_pixel(seed.0 as u32, seed.1 as u32).0[0] as u32;
+        let plane =
+            gt.planes.iter().find(|p| id > 0 && p.id == id - 1).ok_or_else(|| anyhow::anyhow!("no gt plane"))?;
+        let n = &a.plane_world;
+        let dot = (n[0] * plane.n[0] + n[1] * plane.n[1] + n[2] * plane.n[2]).abs().min(1.0);
+        dot.acos().to_degrees()
+    };
     println!(
         "{}",
-        serde_json::json!({"bench": "label.click_to_fit", "width": w, "height": h, "median_ms": median(times.clone()),
+        serde_json::json!({"bench": "label.click_to_fit", "width": w, "height": h, "normal_error_deg": err_deg, "median_ms": median(times.clone()),
+            "cpu_median_ms": median(cpu),
             "max_ms": times.iter().cloned().fold(0.0, f64::max), "runs": times.len(), "target_ms": 100})
     );
 
-    // Where a click's time goes: reading the maps, growing the plane, its fit statistics, the outline.
+    // Where a click's time goes: reading the maps, halving them, growing the plane, its fit
+    // statistics, the outline; and the same growth in the full maps, for comparison.
     {
         let fresh = planeforge_web::Project::open(dir.path())?;
         let t = Instant::now();
-        let maps = fresh.maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
+        let full = fresh.maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
         let load_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let maps = fresh.proposal_maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
+        let halve_ms = t.elapsed().as_secs_f64() * 1e3;
+        let fpx =
+            ((seed.0 / w as f64 * full.width() as f64) as usize, (seed.1 / h as f64 * full.height() as f64) as usize);
+        let t = Instant::now();
+        let _ = planeforge_core::detect::grow_from_seed(
+            &full.depth,
+            full.normals.as_ref(),
+            &full.camera,
+            fpx,
+            &fresh.detect_settings(),
+        );
+        let full_grow_ms = t.elapsed().as_secs_f64() * 1e3;
         let px =
             ((seed.0 / w as f64 * maps.width() as f64) as usize, (seed.1 / h as f64 * maps.height() as f64) as usize);
         let detect = fresh.detect_settings();
@@ -90,6 +122,7 @@ fn main() -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::json!({"bench": "label.click_to_fit_parts", "map_width": maps.width(), "map_height": maps.height(),
+                "halve_ms": halve_ms, "grow_in_full_maps_ms": full_grow_ms,
                 "load_maps_ms": load_ms, "grow_ms": grow_ms, "fit_stats_ms": stats_ms, "outline_ms": outline_ms,
                 "mask_pixels": mask.count(), "polygons": polys.len()})
         );
@@ -132,21 +165,49 @@ fn main() -> anyhow::Result<()> {
             "target_ms": 100})
     );
 
-    let mut prop = Vec::new();
+    // "Propose planes": every dominant plane of the open frame.
+    let mut propose = Vec::new();
+    let mut found = 0;
     for _ in 0..3 {
         let t = Instant::now();
+        found = project.propose(0, 8)?.len();
+        propose.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "label.propose_planes", "width": w, "height": h, "median_ms": median(propose),
+            "planes": found, "max_planes": 8})
+    );
+
+    let mut prop = Vec::new();
+    let mut prop_cpu = Vec::new();
+    for _ in 0..3 {
+        let (t, c) = (Instant::now(), cpu_ms());
         let r = project.propagate_from(0)?;
         prop.push(t.elapsed().as_secs_f64());
+        prop_cpu.push((cpu_ms() - c) / 1e3);
         anyhow::ensure!(r["frames_written"].as_u64() == Some(11), "propagation wrote {}", r["frames_written"]);
     }
     println!(
         "{}",
         serde_json::json!({"bench": "label.propagate_key_to_10", "width": w, "height": h, "median_s": median(prop),
-            "neighbours": 10, "target_s": 1.0, "threads": rayon_threads()})
+            "cpu_median_s": median(prop_cpu), "neighbours": 10, "target_s": 1.0, "threads": rayon_threads()})
     );
     Ok(())
 }
 
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// CPU time of the whole process so far (all threads), ms: on a shared machine it tells the work
+/// done from the time spent waiting for a core.
+fn cpu_ms() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 * 1e3 + v.tv_usec as f64 / 1e3;
+    t(u.ru_utime) + t(u.ru_stime)
 }

@@ -128,7 +128,7 @@ async fn get_labels(State(p): State<Shared>, Path(stem): Path<String>) -> Respon
     // first click-to-fit on it does not wait for them.
     let warm = p.clone();
     tokio::task::spawn_blocking(move || {
-        let _ = warm.maps(i);
+        let _ = warm.proposal_maps(i);
     });
     match p.read_labels(i) {
         Ok((Some(bytes), tag)) => {

@@ -29,7 +29,15 @@ pub struct Project {
     /// and reading a frame's depth and normal maps costs more than fitting a plane in them. The
     /// workspace does not change while the server runs.
     maps_cache: Mutex<VecDeque<(usize, Arc<FrameMaps>)>>,
+    /// The same for the halved maps proposals are grown in.
+    coarse_cache: Mutex<VecDeque<(usize, Arc<FrameMaps>)>>,
+    /// Click-to-fit and "propose planes" work on maps halved down to this many pixels (see
+    /// [`crate::coarse`]); saved labels are fitted in the full maps.
+    pub proposal_max_pixels: usize,
 }
+
+/// Default of [`Project::proposal_max_pixels`]: 1280×720 maps are grown in at 640×360.
+pub const PROPOSAL_MAX_PIXELS: usize = 400_000;
 
 /// Frames whose maps are kept in memory.
 const MAPS_CACHED: usize = 3;
@@ -68,6 +76,7 @@ pub struct FitAnswer {
     pub plane_world: [f64; 4],
     pub inlier_ratio: f64,
     pub rms_m: f64,
+    /// Area of the region, image pixels.
     pub pixels: usize,
     /// Outline polygons in image pixel coordinates (seed and proposal fits).
     pub polygons: Vec<Vec<[f64; 2]>>,
@@ -114,7 +123,15 @@ impl Project {
                 .map(|m| m.0)
                 .unwrap_or_else(|_| Metric::identity())
         };
-        Ok(Project { settings, scene, metric, write_lock: Mutex::new(()), maps_cache: Mutex::new(VecDeque::new()) })
+        Ok(Project {
+            settings,
+            scene,
+            metric,
+            write_lock: Mutex::new(()),
+            maps_cache: Mutex::new(VecDeque::new()),
+            coarse_cache: Mutex::new(VecDeque::new()),
+            proposal_max_pixels: PROPOSAL_MAX_PIXELS,
+        })
     }
 
     pub fn source(&self) -> SceneSource<'_> {
@@ -273,23 +290,20 @@ impl Project {
 
     /// A frame's maps in metres (None: the frame has no depth map), from the cache when there.
     pub fn maps(&self, index: usize) -> anyhow::Result<Option<Arc<FrameMaps>>> {
-        if let Ok(cache) = self.maps_cache.lock() {
-            if let Some((_, m)) = cache.iter().find(|(i, _)| *i == index) {
-                return Ok(Some(m.clone()));
-            }
-        }
-        let src = self.source();
-        let Some(maps) = propagate::source::load_frame(&src, index, false, self.settings.propagate.normals_from_depth)?
-        else {
-            return Ok(None);
-        };
-        let maps = Arc::new(maps);
-        if let Ok(mut cache) = self.maps_cache.lock() {
-            cache.retain(|(i, _)| *i != index);
-            cache.push_front((index, maps.clone()));
-            cache.truncate(MAPS_CACHED);
-        }
-        Ok(Some(maps))
+        cached(&self.maps_cache, index, || {
+            let src = self.source();
+            Ok(propagate::source::load_frame(&src, index, false, self.settings.propagate.normals_from_depth)?
+                .map(Arc::new))
+        })
+    }
+
+    /// The maps proposals are grown in: the frame's maps, halved while larger than
+    /// `proposal_max_pixels`.
+    pub fn proposal_maps(&self, index: usize) -> anyhow::Result<Option<Arc<FrameMaps>>> {
+        cached(&self.coarse_cache, index, || {
+            let Some(full) = self.maps(index)? else { return Ok(None) };
+            Ok(Some(crate::coarse::for_proposals(&full, self.proposal_max_pixels).map(Arc::new).unwrap_or(full)))
+        })
     }
 
     /// Plane growing and proposals as the project's fit settings configure them.
@@ -320,14 +334,15 @@ impl Project {
             plane_world: world.to_array(),
             inlier_ratio: stats.as_ref().map_or(0.0, |s| s.inlier_ratio),
             rms_m: stats.as_ref().map_or(0.0, |s| s.rms),
-            pixels: mask.count(),
+            // In image pixels, whatever the map's resolution.
+            pixels: (mask.count() as f64 * sx * sy).round() as usize,
             polygons,
         }
     }
 
     /// Click-to-fit: the plane grown from the image pixel (x, y).
     pub fn fit_seed(&self, index: usize, x: f64, y: f64) -> anyhow::Result<Option<FitAnswer>> {
-        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
+        let Some(maps) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
         let f = &self.scene.frames[index];
         let c = (x / f.camera.width as f64 * maps.width() as f64).floor();
         let r = (y / f.camera.height as f64 * maps.height() as f64).floor();
@@ -359,7 +374,7 @@ impl Project {
 
     /// The dominant planes of a frame, largest first.
     pub fn propose(&self, index: usize, max_planes: usize) -> anyhow::Result<Vec<FitAnswer>> {
-        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
+        let Some(maps) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
         let found = detect::propose_planes(
             &maps.depth,
             maps.normals.as_ref(),
@@ -439,4 +454,24 @@ impl Project {
     pub fn segmentation_path(&self, index: usize) -> PathBuf {
         self.settings.out_dir().join(SEGMENTATION_DIR).join(format!("{}.png", self.scene.frames[index].stem))
     }
+}
+
+/// The entry for `index` in a most-recent-first cache, made by `make` when missing.
+fn cached(
+    cache: &Mutex<VecDeque<(usize, Arc<FrameMaps>)>>,
+    index: usize,
+    make: impl FnOnce() -> anyhow::Result<Option<Arc<FrameMaps>>>,
+) -> anyhow::Result<Option<Arc<FrameMaps>>> {
+    if let Ok(c) = cache.lock() {
+        if let Some((_, m)) = c.iter().find(|(i, _)| *i == index) {
+            return Ok(Some(m.clone()));
+        }
+    }
+    let Some(maps) = make()? else { return Ok(None) };
+    if let Ok(mut c) = cache.lock() {
+        c.retain(|(i, _)| *i != index);
+        c.push_front((index, maps.clone()));
+        c.truncate(MAPS_CACHED);
+    }
+    Ok(Some(maps))
 }

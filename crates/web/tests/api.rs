@@ -220,3 +220,46 @@ fn concurrent_puts_from_one_version_let_exactly_one_win() {
     let file: LabelFile = serde_json::from_slice(&get(addr, &url).body).unwrap();
     assert_eq!(file.shapes[0].label, format!("tab{k}"));
 }
+
+/// Whether image point (x, y) is inside `poly` (even-odd).
+fn inside(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
+    let mut inside = false;
+    let mut j = poly.len() - 1;
+    for i in 0..poly.len() {
+        let ([xi, yi], [xj, yj]) = (poly[i], poly[j]);
+        if (yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+#[test]
+fn click_to_fit_in_halved_maps_keeps_the_plane_and_image_coordinates() {
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    let gt: GtPlanes = serde_json::from_slice(&std::fs::read(dir.path().join("gt/planes.json")).unwrap()).unwrap();
+    let seg = image::open(dir.path().join("gt/segmentation/000001.png")).unwrap().to_luma16();
+    let (x, y) = common::ROAD_SEED;
+    let id = seg.get_pixel(x, y).0[0] as u32;
+    let plane = gt.planes.iter().find(|p| p.id + 1 == id).expect("gt plane");
+    let true_pixels = seg.pixels().filter(|p| p.0[0] as u32 == id).count() as f64;
+
+    let project = planeforge_web::Project::open(dir.path()).unwrap();
+    let full = project.fit_seed(1, x as f64 + 0.5, y as f64 + 0.5).unwrap().expect("plane in the full maps");
+    // Proposals in maps halved once (96×64 for the 192×128 street), as 1280×720 frames are by default.
+    let mut project = planeforge_web::Project::open(dir.path()).unwrap();
+    project.proposal_max_pixels = common::WIDTH * common::HEIGHT / 4;
+    let maps = project.proposal_maps(1).unwrap().expect("maps");
+    assert_eq!((maps.width(), maps.height()), (common::WIDTH / 2, common::HEIGHT / 2));
+    let half = project.fit_seed(1, x as f64 + 0.5, y as f64 + 0.5).unwrap().expect("plane in the halved maps");
+    let n = |a: &planeforge_web::project::FitAnswer| [a.plane_world[0], a.plane_world[1], a.plane_world[2]];
+    let err = angle_deg(n(&half), plane.n);
+    assert!(err < 2.0, "halved maps: normal off by {err:.2}°");
+    // The outline is in image pixels: it holds the seed, and its area matches the full-resolution one.
+    assert!(half.polygons.iter().any(|p| inside(p, x as f64 + 0.5, y as f64 + 0.5)), "seed outside the outline");
+    let ratio = half.pixels as f64 / full.pixels as f64;
+    assert!((0.85..1.15).contains(&ratio), "area {} vs {} image pixels in the full maps", half.pixels, full.pixels);
+    assert!(half.pixels as f64 <= 1.1 * true_pixels, "{} pixels grown, the road has {true_pixels}", half.pixels);
+}
