@@ -280,6 +280,12 @@ function draw() {
         ctx.fillStyle = 'rgba(255,255,255,0.18)'; ctx.fill();
         ctx.setLineDash([6, 4]); ctx.lineWidth = 2; ctx.strokeStyle = '#fff'; ctx.stroke(); ctx.setLineDash([]);
       }
+      if (p.seed) {
+        // Where the person clicked.
+        const [x, y] = toScreen(p.seed[0], p.seed[1]);
+        ctx.strokeStyle = '#ff0'; ctx.lineWidth = 2;
+        ctx.beginPath(); ctx.moveTo(x - 7, y); ctx.lineTo(x + 7, y); ctx.moveTo(x, y - 7); ctx.lineTo(x, y + 7); ctx.stroke();
+      }
     }
   }
   if (S.drawing) {
