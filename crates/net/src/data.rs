@@ -281,6 +281,9 @@ fn validate_sample(root: &Path, s: &Sample, size: &mut Option<(u32, u32, String)
     if (lw, lh) != (w, h) {
         return Err(format!("{}: label is {lw}×{lh}, image is {w}×{h}", files[2].display()));
     }
+    // Labels are small 8-bit maps: decode them now so a 0/255 export fails before training.
+    let label = open_image(&files[2]).map_err(|e| e.to_string())?.into_luma8();
+    check_label(&files[2], label.as_raw(), w as usize).map_err(|e| e.to_string())?;
     let cam = std::fs::read_to_string(&files[3]).map_err(|e| format!("{}: {e}", files[3].display()))?;
     parse_cam(&files[3], &cam).map_err(|e| e.to_string())?;
     Ok(())
@@ -293,6 +296,22 @@ fn open_image(path: &Path) -> Result<DynamicImage> {
         .map_err(|e| Error::io(path, e))?
         .decode()
         .map_err(|e| Error::image(path, e))
+}
+
+/// PlaneRecover uses the label as a probability: every pixel must be 0 or 1.
+fn check_label(path: &Path, label: &[u8], width: usize) -> Result<()> {
+    match label.iter().position(|&v| v > 1) {
+        None => Ok(()),
+        Some(pos) => Err(Error::format(
+            path,
+            format!(
+                "pixel (col {}, row {}) is {}; labels must be 0 (non-planar) or 1 (planar)",
+                pos % width,
+                pos / width,
+                label[pos]
+            ),
+        )),
+    }
 }
 
 /// Decodes one sample (already validated for presence and headers).
@@ -319,17 +338,7 @@ pub fn load_sample(root: &Path, s: &Sample, width: usize, height: usize) -> Resu
     if label.len() != width * height {
         return Err(Error::format(&lp, format!("expected {width}×{height}")));
     }
-    if let Some(pos) = label.iter().position(|&v| v > 1) {
-        return Err(Error::format(
-            &lp,
-            format!(
-                "pixel (col {}, row {}) is {}; labels must be 0 (non-planar) or 1 (planar)",
-                pos % width,
-                pos / width,
-                label[pos]
-            ),
-        ));
-    }
+    check_label(&lp, &label, width)?;
     let cp = s.cam_path(root);
     let cam = std::fs::read_to_string(&cp).map_err(|e| Error::io(&cp, e))?;
     let k = parse_cam(&cp, &cam)?;

@@ -17,7 +17,7 @@ use burn::nn::PaddingConfig2d;
 use burn::tensor::activation::relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
 /// Planes per image (m); the segmentation has m + 1 channels, the last one non-planar.
 pub const NUM_PLANES: usize = 5;
@@ -164,6 +164,27 @@ impl PlaneNet {
         let disp1 = self.disp1.forward(i1);
 
         NetOutput { planes, logits: [disp1, disp2, disp3, disp4] }
+    }
+}
+
+/// Axis-aligned planes of a forward-looking street camera (camera frame: x right, y down, z
+/// forward; p = n/d with pᵀX = 1): the ground 1.5 m below, walls 5 m to the left and right, a
+/// plane 3 m above and a frontal plane 20 m ahead.
+pub const STREET_PRIOR: [[f32; 3]; NUM_PLANES] =
+    [[0.0, 1.0 / 1.5, 0.0], [-0.2, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, -1.0 / 3.0, 0.0], [0.0, 0.0, 0.05]];
+
+impl PlaneNet {
+    /// Sets the plane head's bias so that, before training, plane k is `planes[k]`.
+    ///
+    /// Not in PlaneRecover (zero bias): with all five planes starting at p ≈ 0 every plane fits
+    /// every pixel equally badly, and in a short run the first plane to fit the ground takes every
+    /// planar pixel while the others never receive gradient. Distinct starting planes let the
+    /// segmentation pick the best-fitting plane per pixel from the first steps.
+    pub fn with_plane_prior(mut self, planes: &[[f32; 3]; NUM_PLANES]) -> PlaneNet {
+        let device = self.param.weight.val().device();
+        let bias: Vec<f32> = planes.iter().flat_map(|p| p.map(|v| v / PARAM_SCALE as f32)).collect();
+        self.param.bias = Some(Param::from_tensor(Tensor::from_data(TensorData::new(bias, [3 * NUM_PLANES]), &device)));
+        self
     }
 }
 

@@ -39,6 +39,9 @@ pub struct TrainOptions {
     pub checkpoint_every: u64,
     /// Start from these weights (a `model.bpk` or a run folder) instead of a fresh network.
     pub init: Option<PathBuf>,
+    /// Starting planes of a fresh network's plane head (see [`PlaneNet::with_plane_prior`]);
+    /// None = PlaneRecover's zero bias.
+    pub plane_prior: Option<[[f32; 3]; crate::model::NUM_PLANES]>,
 }
 
 impl Default for TrainOptions {
@@ -56,6 +59,7 @@ impl Default for TrainOptions {
             seed: 8964,
             checkpoint_every: 500,
             init: None,
+            plane_prior: None,
         }
     }
 }
@@ -168,7 +172,10 @@ pub fn train(
         train_device.seed(opts.seed);
         match &opts.init {
             Some(p) => load_model(&opts.net, &init_weights_path(p), &train_device)?,
-            None => opts.net.init(&train_device),
+            None => match &opts.plane_prior {
+                Some(planes) => opts.net.init(&train_device).with_plane_prior(planes),
+                None => opts.net.init(&train_device),
+            },
         }
     };
 

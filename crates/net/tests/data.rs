@@ -67,9 +67,10 @@ fn labels_other_than_0_1_are_refused_with_the_pixel() {
     let mut l = image::GrayImage::new(96, 64);
     l.put_pixel(5, 7, image::Luma([255]));
     l.save(dir.path().join("00/000000_label.png")).unwrap();
-    let export = Export::open(dir.path(), Split::Train).unwrap();
-    let err = export.load(0).unwrap_err().to_string();
-    assert!(err.contains("000000_label.png") && err.contains("col 5, row 7") && err.contains("255"), "{err}");
+    // Refused when the export is opened, before any training step.
+    let err = Export::open(dir.path(), Split::Train).unwrap_err().to_string();
+    assert!(err.contains("sample `00 000000`") && err.contains("000000_label.png"), "{err}");
+    assert!(err.contains("col 5, row 7") && err.contains("255"), "{err}");
 }
 
 #[test]

@@ -80,3 +80,26 @@ fn gradients_are_finite_for_every_parameter() {
         assert!(check.nonzero >= 50, "only {} parameter tensors got a gradient", check.nonzero);
     }
 }
+
+#[test]
+fn the_plane_prior_sets_the_starting_planes_and_nothing_else() {
+    use planeforge_net::model::STREET_PRIOR;
+    let device = Device::flex();
+    let net = NetConfig::new(0.125).init(&device);
+    let image = Tensor::random([2, 3, 64, 96], Distribution::Uniform(-1.0, 1.0), &device);
+    let plain = net.forward(image.clone());
+    let primed = net.clone().with_plane_prior(&STREET_PRIOR).forward(image);
+    // The head's bias enters after the spatial mean and the × 0.01: the planes move by exactly
+    // the prior, the segmentation not at all.
+    let (a, b) =
+        (plain.planes.into_data().to_vec::<f32>().unwrap(), primed.planes.into_data().to_vec::<f32>().unwrap());
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        let want = STREET_PRIOR[(i / 3) % NUM_PLANES][i % 3];
+        assert!((y - x - want).abs() < 1e-5, "plane value {i}: {x} → {y}, prior {want}");
+    }
+    let (a, b) = (
+        plain.logits[0].clone().into_data().to_vec::<f32>().unwrap(),
+        primed.logits[0].clone().into_data().to_vec::<f32>().unwrap(),
+    );
+    assert_eq!(a, b);
+}

@@ -25,6 +25,7 @@ use planeforge_core::Plane;
 use planeforge_net::data::{image_input, Augment, Export, Split};
 use planeforge_net::device::{device, Backend};
 use planeforge_net::loss::LossConfig;
+use planeforge_net::model::STREET_PRIOR;
 use planeforge_net::predict::predict;
 use planeforge_net::run::open_trained;
 use planeforge_net::train::{train, TrainOptions};
@@ -79,6 +80,9 @@ pub struct RetrainArgs {
     /// Mask pixels without depth in the loss while fine-tuning (PlaneRecover has no mask).
     #[arg(long)]
     pub mask_invalid: bool,
+    /// Pre-train from PlaneRecover's zero-bias plane head instead of axis-aligned starting planes.
+    #[arg(long)]
+    pub no_plane_prior: bool,
     /// Redo every stage instead of reusing finished ones.
     #[arg(long)]
     pub fresh: bool,
@@ -106,6 +110,8 @@ pub struct Plan {
     pub seed_b: u64,
     pub focal_scale_b: f64,
     pub mask_invalid: bool,
+    /// The pre-trained network starts from axis-aligned planes (`STREET_PRIOR`).
+    pub plane_prior: bool,
 }
 
 impl Plan {
@@ -130,18 +136,20 @@ impl Plan {
                 seed_b: a.seed + 1,
                 focal_scale_b: 0.8,
                 mask_invalid: a.mask_invalid,
+                plane_prior: !a.no_plane_prior,
             }
         } else {
             Plan {
                 export_size: [96, 160],
                 width_factor: 0.25,
                 synth_size: [270, 480],
-                frames_a: 80,
-                frames_b: 80,
+                frames_a: 120,
+                // 16 key-frame windows: every 4th (4 windows, ~40 frames) is held out.
+                frames_b: 160,
                 keyframe_every: 10,
                 test_every: 4,
                 pretrain_steps: 1500,
-                finetune_steps: 800,
+                finetune_steps: 1000,
                 batch: 4,
                 // Ten times PlaneRecover's rate: the CPU run has ~2,000 steps where the original had
                 // 500,000, and the ×0.01 plane head otherwise cannot reach street-scale planes.
@@ -152,6 +160,7 @@ impl Plan {
                 seed_b: a.seed + 1,
                 focal_scale_b: 0.8,
                 mask_invalid: a.mask_invalid,
+                plane_prior: !a.no_plane_prior,
             }
         };
         if let Some(s) = a.pretrain_steps {
@@ -300,6 +309,7 @@ struct Training {
     steps: u64,
     lr: f64,
     init: Option<PathBuf>,
+    plane_prior: bool,
     mask: bool,
     key: String,
     fresh: bool,
@@ -312,10 +322,10 @@ fn train_run(
     t: &Training,
     dev: &planeforge_net::burn::tensor::Device,
 ) -> anyhow::Result<()> {
-    let Training { steps, lr, ref init, mask, ref key, fresh } = *t;
+    let Training { steps, lr, ref init, plane_prior, mask, ref key, fresh } = *t;
     // A run folder resumes from its checkpoint only when it was started with the same settings.
     let key_file = run.join(".stage-key");
-    let same = std::fs::read_to_string(&key_file).is_ok_and(|k| k == key);
+    let same = std::fs::read_to_string(&key_file).is_ok_and(|k| &k == key);
     if run.exists() && (fresh || !same) {
         std::fs::remove_dir_all(run).with_context(|| format!("removing {}", run.display()))?;
     }
@@ -335,6 +345,7 @@ fn train_run(
         seed: plan.seed_a,
         checkpoint_every: 250,
         init: init.clone(),
+        plane_prior: plane_prior.then_some(STREET_PRIOR),
         ..TrainOptions::default()
     };
     let bar = crate::progress::bar(steps, "train");
@@ -343,10 +354,14 @@ fn train_run(
         bar.set_message(format!("loss {:.4}", r.row.loss));
     })?;
     bar.finish();
-    eprintln!(
-        "   steps {}..{}, final loss {:.4}, {:.1} samples/s",
-        s.first_step, s.last_step, s.final_loss, s.samples_per_s
-    );
+    if s.last_step == s.first_step {
+        eprintln!("   already trained to step {}", s.last_step);
+    } else {
+        eprintln!(
+            "   steps {}..{}, final loss {:.4}, {:.1} samples/s",
+            s.first_step, s.last_step, s.final_loss, s.samples_per_s
+        );
+    }
     Ok(())
 }
 
@@ -603,8 +618,11 @@ fn retrain(a: &RetrainArgs) -> anyhow::Result<()> {
     let export_a_key = serde_json::json!({"street": synth_a, "size": plan.export_size, "depth": "map"});
     let export_b_key = serde_json::json!({"street": synth_b, "size": plan.export_size, "depth": plan.depth_b,
         "test_every": plan.test_every});
-    let before_key = serde_json::json!({"data": export_a_key, "steps": plan.pretrain_steps, "lr": plan.lr,
+    let mut before_key = serde_json::json!({"data": export_a_key, "steps": plan.pretrain_steps, "lr": plan.lr,
         "width": plan.width_factor, "batch": plan.batch, "seed": plan.seed_a});
+    if plan.plane_prior {
+        before_key["plane_prior"] = serde_json::json!(STREET_PRIOR);
+    }
     let after_key = serde_json::json!({"init": before_key, "data": export_b_key, "steps": plan.finetune_steps,
         "lr": plan.finetune_lr, "mask_invalid": plan.mask_invalid});
 
@@ -632,6 +650,7 @@ fn retrain(a: &RetrainArgs) -> anyhow::Result<()> {
             steps: plan.pretrain_steps,
             lr: plan.lr,
             init: None,
+            plane_prior: plan.plane_prior,
             mask: false,
             key: before_key.to_string(),
             fresh: a.fresh,
@@ -643,6 +662,7 @@ fn retrain(a: &RetrainArgs) -> anyhow::Result<()> {
             steps: plan.finetune_steps,
             lr: plan.finetune_lr,
             init: Some(run_before.clone()),
+            plane_prior: false,
             mask: plan.mask_invalid,
             key: after_key.to_string(),
             fresh: a.fresh,

@@ -44,6 +44,10 @@ pub struct Args {
     /// Leave pixels without depth out of the depth term (PlaneRecover has no such mask).
     #[arg(long)]
     pub mask_invalid: bool,
+    /// Start a fresh network from axis-aligned street planes (ground, walls, above, ahead)
+    /// instead of PlaneRecover's zero-bias plane head; helps short runs use more than one plane.
+    #[arg(long)]
+    pub plane_prior: bool,
     /// Turn off the random scale + crop augmentation.
     #[arg(long)]
     pub no_augment: bool,
@@ -124,6 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         checkpoint_every: args.checkpoint_every,
         init: args.init.clone(),
+        plane_prior: args.plane_prior.then_some(planeforge_net::model::STREET_PRIOR),
         ..TrainOptions::default()
     };
     let bar = crate::progress::bar(args.steps, "train");
