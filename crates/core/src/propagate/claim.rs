@@ -10,7 +10,12 @@
 //!    nearest plane whose extent covers it (the first surface along the ray).
 //! 3. Growth: from the claimed pixels, planes spread over 4-connected unclaimed pixels that pass
 //!    the same tests, up to `grow_m` metres outside the bounding box of their extent. This recovers
-//!    what the key frames could not see (behind an occluder, past their image border).
+//!    what the key frames could not see (behind an occluder, past their image border). Growth does
+//!    not enter what a key frame of the plane saw as another plane (unless the point lies behind
+//!    that plane there) or cut out of this plane as a hole.
+//! 4. Depth edges: MVS gives a band of background pixels next to an occluder the occluder's depth.
+//!    That band is returned to the background plane, whether the occluder is another plane
+//!    ([`FATTEN_PX`]) or something no plane claims (`fatten_px`, see [`reclaim_fattened`]).
 //!
 //! Coverage of a plane is its claimed pixels over its predicted visible area: the pixels where it
 //! is the nearest extent along the ray and nothing seen in the depth map is in front of it.

@@ -37,6 +37,18 @@ pub struct Args {
     seed: u64,
 }
 
+/// CPU time of the process, ms: the timed work runs on one thread while the others idle, so this
+/// is the cost per core, whatever the neighbours on a shared machine do to the wall clock.
+fn cpu_ms() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -83,6 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let poses: Vec<_> = source.frames().iter().map(|f| f.cam_from_world).collect();
     let (mut load_ms, mut claim_ms, mut classic_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut claim_cpu, mut classic_cpu) = (Vec::new(), Vec::new());
     let (mut pixels, mut planes) = (0usize, 0usize);
     for plan in &plans {
         let info = &source.frames()[plan.frame];
@@ -93,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pixels = maps.width() * maps.height();
         let cands: Vec<Candidate<'_>> = claim::candidates(&map, &plan.planes, &poses);
         planes += cands.len();
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), cpu_ms());
         let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m)?;
         let answers: Vec<Answer> = cands
             .iter()
@@ -108,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         let result = frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, Provenance::default(), &ps);
         claim_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        claim_cpu.push(cpu_ms() - c0);
         std::hint::black_box(&result);
         // Baseline: the classic method from the nearest key frame (key regions prepared untimed, as
         // a run keeps them for the whole window).
@@ -125,7 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect();
         let kpose = source.frames()[k].cam_from_world;
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), cpu_ms());
         let props: Vec<_> = regions
             .iter()
             .filter_map(|reg| {
@@ -134,11 +148,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         let labels = classic::combine(&props, &maps, &r);
         classic_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        classic_cpu.push(cpu_ms() - c0);
         std::hint::black_box(&labels);
     }
     let mpix = pixels as f64 / 1e6;
     let claim_med = median(claim_ms.clone());
     let classic_med = median(classic_ms.clone());
+    let (claim_cpu_med, classic_cpu_med) = (median(claim_cpu), median(classic_cpu));
     let line = serde_json::json!({
         "bench": "propagate",
         "frames_timed": claim_ms.len(),
@@ -147,9 +163,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "planes_per_frame": planes as f64 / plans.len() as f64,
         "claim_ms_per_frame": claim_med,
         "claim_ms_per_mpix_per_core": claim_med / mpix,
+        "claim_cpu_ms_per_frame": claim_cpu_med,
+        "claim_cpu_ms_per_mpix": claim_cpu_med / mpix,
         "classic_ms_per_frame": classic_med,
+        "classic_cpu_ms_per_frame": classic_cpu_med,
         "classic_ms_per_mpix_per_core": classic_med / mpix,
         "speedup_vs_classic": classic_med / claim_med,
+        "speedup_vs_classic_cpu": classic_cpu_med / claim_cpu_med,
         "load_ms_per_frame": median(load_ms),
         "goal_ms_per_mpix_per_core": 10.0,
     });
