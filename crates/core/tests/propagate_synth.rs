@@ -2,8 +2,8 @@
 //! frame every 10th): per-plane DICE by distance to the key frame, normal and offset errors of the
 //! camera-frame planes, and the default method against the dissertation's.
 //!
-//! The full-size numbers of the README come from `cargo test -p planeforge-core --release --test
-//! propagate_synth -- --ignored --nocapture` (the default `planeforge synth` street: 100 frames at
+//! The full-size numbers of the README come from `cargo test -p planeforge-core --test
+//! propagate_synth full_size_numbers -- --ignored --nocapture` (about 3 minutes; the default `planeforge synth` street: 100 frames at
 //! 1280×720, on which the acceptance numbers are defined); the CI test runs the same measurement on
 //! a smaller street.
 //!
