@@ -28,7 +28,7 @@ use super::PropagateSettings;
 use crate::error::Result;
 use crate::plane::Plane;
 use nalgebra::Vector3;
-use planeforge_colmap::Pose;
+use planeforge_colmap::{CameraModel, Pose};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -94,6 +94,37 @@ struct Prepared<'a> {
 struct KeyView<'a> {
     key_from_target: Pose,
     entry: &'a KeyEntry,
+    /// fx, fy, cx, cy of a pinhole key camera: growth asks every candidate pixel, and the general
+    /// projection re-derives the intrinsics on each call.
+    pinhole: Option<[f64; 4]>,
+}
+
+impl<'a> KeyView<'a> {
+    fn new(key_from_target: Pose, entry: &'a KeyEntry) -> KeyView<'a> {
+        let cam = &entry.camera;
+        let p = &cam.params;
+        let pinhole = match cam.model {
+            CameraModel::Pinhole if p.len() == 4 => Some([p[0], p[1], p[2], p[3]]),
+            CameraModel::SimplePinhole if p.len() == 3 => Some([p[0], p[0], p[1], p[2]]),
+            _ => None,
+        }
+        .filter(|k| k[0].is_finite() && k[1].is_finite() && k[0] != 0.0 && k[1] != 0.0);
+        KeyView { key_from_target, entry, pinhole }
+    }
+
+    /// Pixel of a key-camera point in front of the camera.
+    #[inline]
+    fn project(&self, y: &Vector3<f64>) -> Option<(f64, f64)> {
+        match self.pinhole {
+            Some([fx, fy, cx, cy]) => {
+                if !(y.z >= f64::EPSILON && y.x.is_finite() && y.y.is_finite()) {
+                    return None;
+                }
+                Some((fx * (y.x / y.z) + cx, fy * (y.y / y.z) + cy))
+            }
+            None => self.entry.camera.project(y).ok().map(|p| (p.x, p.y)),
+        }
+    }
 }
 
 impl KeyView<'_> {
@@ -104,8 +135,8 @@ impl KeyView<'_> {
         if !(y.z > 0.0) {
             return false;
         }
-        let Ok(p) = self.entry.camera.project(&y) else { return false };
-        let Some(b) = self.entry.seen.block_of(p.x, p.y) else { return false };
+        let Some((px, py)) = self.project(&y) else { return false };
+        let Some(b) = self.entry.seen.block_of(px, py) else { return false };
         let seen = &self.entry.seen;
         let (label, near, far) = (seen.label[b], seen.near[b] as f64, seen.far[b] as f64);
         let mut other = label != u32::MAX && !ids.contains(&label);
@@ -148,7 +179,7 @@ fn prepare<'a>(
             views: c
                 .keys
                 .iter()
-                .map(|(entry, key_pose)| KeyView { key_from_target: key_pose.compose(&pose.inverse()), entry })
+                .map(|(entry, key_pose)| KeyView::new(key_pose.compose(&pose.inverse()), entry))
                 .collect(),
             ids: std::iter::once(rec.id).chain(rec.aliases.iter().copied()).collect(),
         });
