@@ -357,6 +357,9 @@ fn key_doc(table: &str, key: &str) -> Option<&'static str> {
         }
         ("propagate", "normals_from_depth") => "Estimate normals from depth when the workspace has no normal maps.",
         ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
+        ("propagate", "fatten_px") => {
+            "Depth maps bleed an occluder's depth this many pixels over the background; that band goes back to the plane behind."
+        }
         ("propagate", "grow") => "Grow planes from their extent over connected pixels that lie on them.",
         ("propagate", "grow_m") => "How far (metres, in the plane) growth may leave the extent's bounding box.",
         ("propagate", "refine") => "Refine plane parameters over every target frame that sees them.",

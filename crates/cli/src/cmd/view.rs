@@ -62,6 +62,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             rerun::Rgba32::from_rgb(c[0], c[1], c[2]),
         ));
     }
+    let infos: Vec<(u16, &str, rerun::Rgba32)> = infos.iter().map(|(i, s, c)| (*i, s.as_str(), *c)).collect();
     rec.log_static("world/camera/image/segmentation", &rerun::AnnotationContext::new(infos))?;
     let (m, _) = mesh::build(&p, &MeshOptions { frusta: false, ..MeshOptions::default() }, &NoProgress)?;
     let mut by_plane: std::collections::BTreeMap<i32, Vec<[u32; 3]>> = std::collections::BTreeMap::new();
@@ -110,7 +111,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let format = rerun::ImageFormat::segmentation([labels.width(), labels.height()], rerun::ChannelDatatype::U16);
         rec.log("world/camera/image/segmentation", &rerun::SegmentationImage::new(seg, format))?;
     }
-    rec.flush_blocking();
+    rec.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the Rerun recording: {e}"))?;
     match &a.save {
         Some(path) => {
             println!("wrote {} ({} frames); open it with `rerun {}`", path.display(), p.frames.len(), path.display())
