@@ -7,34 +7,55 @@ use planeforge_core::settings::Settings;
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
 use planeforge_core::{scale, Plane};
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-#[test]
-#[ignore]
-fn debug_fits() {
-    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
-    let dir = Path::new(&dirs);
+/// The street the harness looks at: `DIR` (default /tmp/dbg/street), generated when missing — a
+/// name containing "full" gets the README's 1280×720 street; `NFRAMES`, `W`, `H` override.
+fn street_dir() -> PathBuf {
+    let dir = PathBuf::from(std::env::var("DIR").unwrap_or("/tmp/dbg/street".into()));
     if !dir.join("planeforge.toml").exists() {
-        let full = dirs.contains("full");
+        let full = dir.to_string_lossy().contains("full");
+        let env = |k: &str, default: usize| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(default);
         let config = SynthConfig {
             seed: if full { 1 } else { 3 },
-            frames: if full { 31 } else { 61 },
-            width: if full { 1280 } else { 480 },
-            height: if full { 720 } else { 270 },
+            frames: env("NFRAMES", if full { 100 } else { 61 }),
+            width: env("W", if full { 1280 } else { 480 }),
+            height: env("H", if full { 720 } else { 270 }),
             noise: NoisePreset::Colmap,
             keyframe_every: 10,
             shadows: false,
             ..SynthConfig::default()
         };
-        synth::generate(&config, dir, &mut |_| {}).unwrap();
+        synth::generate(&config, &dir, &mut |_| {}).unwrap();
     }
+    dir
+}
+
+/// A project's settings, scene and key frames, with the metric scale resolved.
+struct Project {
+    dir: PathBuf,
+    settings: Settings,
+    scene: Scene,
+    keys: Vec<planeforge_core::propagate::KeyFrameLabels>,
+    metric: scale::Metric,
+}
+
+fn open(dir: &Path) -> Project {
     let settings = Settings::load(dir).unwrap();
     let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
-    let src0 = SceneSource::new(&scene, scale::Metric::identity());
-    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
+    let (keys, _) =
+        load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, scale::Metric::identity()).frames());
     let (metric, notes) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
     eprintln!("metric {metric:?} {notes:?}");
-    let source = SceneSource::new(&scene, metric);
+    Project { dir: dir.to_path_buf(), settings, scene, keys, metric }
+}
+
+#[test]
+#[ignore]
+fn debug_fits() {
+    let p = open(&street_dir());
+    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric.clone());
     let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).unwrap();
     let gtp: HashMap<u32, (String, Plane)> = gt
         .planes
@@ -87,14 +108,9 @@ fn colour(id: u32) -> [u8; 3] {
 #[test]
 #[ignore]
 fn debug_frames() {
-    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
-    let dir = Path::new(&dirs);
-    let settings = Settings::load(dir).unwrap();
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
-    let src0 = SceneSource::new(&scene, scale::Metric::identity());
-    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
-    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
-    let source = SceneSource::new(&scene, metric);
+    let p = open(&street_dir());
+    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric.clone());
     let mut ps = PropagateSettings::default();
     if let Ok(m) = std::env::var("METHOD") {
         ps.method = m.parse().unwrap();
@@ -246,14 +262,9 @@ fn debug_frames() {
 #[ignore]
 fn debug_one_plane() {
     use planeforge_core::labels::raster::{labelled_planes, rasterise};
-    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
-    let dir = Path::new(&dirs);
-    let settings = Settings::load(dir).unwrap();
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
-    let src0 = SceneSource::new(&scene, scale::Metric::identity());
-    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
-    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
-    let source = SceneSource::new(&scene, metric);
+    let p = open(&street_dir());
+    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric.clone());
     let id: u32 = std::env::var("PID").unwrap_or("3333".into()).parse().unwrap();
     let ki: usize = std::env::var("KEY").unwrap_or("0".into()).parse().unwrap();
     let key = &keys[ki];
@@ -309,28 +320,9 @@ fn debug_one_plane() {
 #[test]
 #[ignore]
 fn debug_dice() {
-    let dirs = std::env::var("DIR").unwrap_or("/tmp/dbg/street".into());
-    let dir = Path::new(&dirs);
-    if !dir.join("planeforge.toml").exists() {
-        let full = dirs.contains("full");
-        let config = SynthConfig {
-            seed: if full { 1 } else { 3 },
-            frames: std::env::var("NFRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 100 } else { 61 }),
-            width: std::env::var("W").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 1280 } else { 480 }),
-            height: std::env::var("H").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 720 } else { 270 }),
-            noise: NoisePreset::Colmap,
-            keyframe_every: 10,
-            shadows: false,
-            ..SynthConfig::default()
-        };
-        synth::generate(&config, dir, &mut |_| {}).unwrap();
-    }
-    let settings = Settings::load(dir).unwrap();
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
-    let src0 = SceneSource::new(&scene, scale::Metric::identity());
-    let (keys, _) = load_key_labels(&settings.labels_dir(), src0.frames());
-    let (metric, _) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
-    let source = SceneSource::new(&scene, metric);
+    let p = open(&street_dir());
+    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric.clone());
     let mut ps = settings.propagate.clone();
     if let Ok(m) = std::env::var("METHOD") {
         ps.method = m.parse().unwrap();
