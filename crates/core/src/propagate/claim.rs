@@ -22,6 +22,7 @@
 use super::extent::{self, Span};
 use super::moments::Moments;
 use super::plane_map::{KeyEntry, PlaneMap, PlaneRecord};
+use super::quality::Answer;
 use super::rays::Rays;
 use super::source::FrameMaps;
 use super::PropagateSettings;
@@ -71,6 +72,25 @@ pub struct Claims {
     pub visible: Vec<usize>,
     /// Per candidate: the plane in the target camera frame.
     pub planes_cam: Vec<Plane>,
+}
+
+impl Claims {
+    /// The frame's answer: every candidate with its camera-frame plane and its coverage (the share
+    /// of its predicted visible area that it claimed inside its extent).
+    pub fn answers(&self, cands: &[Candidate<'_>]) -> Vec<Answer> {
+        cands
+            .iter()
+            .zip(&self.planes_cam)
+            .enumerate()
+            .map(|(k, (c, plane_cam))| Answer {
+                plane_id: c.record.id,
+                class: c.record.class.clone(),
+                plane_cam: *plane_cam,
+                plane_world: c.record.plane,
+                coverage: (self.visible[k] > 0).then(|| (self.inside[k] as f64 / self.visible[k] as f64).min(1.0)),
+            })
+            .collect()
+    }
 }
 
 /// Candidate planes in the target camera, with what the per-pixel tests need in f32.

@@ -365,17 +365,7 @@ fn claim_answer(
         cands.truncate(255);
     }
     let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, settings, fit.max_depth_m)?;
-    let answers: Vec<Answer> = cands
-        .iter()
-        .enumerate()
-        .map(|(k, c)| Answer {
-            plane_id: c.record.id,
-            class: c.record.class.clone(),
-            plane_cam: claims.planes_cam[k],
-            plane_world: c.record.plane,
-            coverage: (claims.visible[k] > 0).then(|| (claims.inside[k] as f64 / claims.visible[k] as f64).min(1.0)),
-        })
-        .collect();
+    let answers = claims.answers(&cands);
     Ok(Some(frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, provenance(source, plan), settings)))
 }
 

@@ -5,7 +5,7 @@
 use anyhow::{bail, Context};
 use planeforge_core::labels::raster::rasterise;
 use planeforge_core::propagate::claim::{self, Candidate};
-use planeforge_core::propagate::quality::{frame_result, Answer, Provenance};
+use planeforge_core::propagate::quality::{frame_result, Provenance};
 use planeforge_core::propagate::rays::RayCache;
 use planeforge_core::propagate::{
     classic, load_key_labels, plane_map, run, FrameSource, PropagateSettings, SceneSource,
@@ -108,17 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         planes += cands.len();
         let (t0, c0) = (Instant::now(), cpu_ms());
         let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m)?;
-        let answers: Vec<Answer> = cands
-            .iter()
-            .enumerate()
-            .map(|(k, c)| Answer {
-                plane_id: c.record.id,
-                class: c.record.class.clone(),
-                plane_cam: claims.planes_cam[k],
-                plane_world: c.record.plane,
-                coverage: None,
-            })
-            .collect();
+        let answers = claims.answers(&cands);
         let result = frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, Provenance::default(), &ps);
         claim_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         claim_cpu.push(cpu_ms() - c0);
