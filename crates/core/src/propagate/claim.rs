@@ -23,15 +23,17 @@ use super::extent::{self, Span};
 use super::moments::Moments;
 use super::plane_map::{KeyEntry, PlaneMap, PlaneRecord};
 use super::quality::Answer;
-use super::rays::Rays;
+use super::rays::{Rays, RowY};
 use super::source::FrameMaps;
 use super::PropagateSettings;
 use crate::error::Result;
 use crate::plane::Plane;
 use nalgebra::Vector3;
 use planeforge_colmap::{CameraModel, Pose};
+use std::cell::Cell;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
+use wide::{f32x8, u32x8};
 
 /// A plane offered to a target frame.
 #[derive(Clone)]
@@ -234,6 +236,170 @@ fn normal_ok(normals: Option<(&[f32], &[f32], &[f32])>, i: usize, n: &[f32; 3], 
     }
 }
 
+/// Per-frame buffers of a thread, kept between frames: allocating them afresh for every frame
+/// costs a page fault per 4 KiB, about a tenth of the frame's time.
+#[derive(Default)]
+struct Scratch {
+    ext: Vec<u8>,
+    refused: Vec<u8>,
+    near_claim: Vec<bool>,
+    across: Vec<bool>,
+    filled: Vec<u32>,
+    open: Vec<u32>,
+}
+
+thread_local! {
+    static SCRATCH: Cell<Scratch> = Cell::new(Scratch::default());
+}
+
+/// `v` as `n` default values, reusing its memory.
+fn zeroed<T: Clone + Default>(v: &mut Vec<T>, n: usize) {
+    v.clear();
+    v.resize(n, T::default());
+}
+
+/// The constants of the per-pixel claim tests.
+struct Tests {
+    rel: f32,
+    abs: f32,
+    zmax: f32,
+    fill: bool,
+    /// Squared cosine of the largest normal angle (0 when any angle passes).
+    cos2: f32,
+}
+
+/// One row of the frame and the row's claim state.
+struct Rows<'r> {
+    xs: &'r [f32],
+    drow: &'r [f32],
+    nrow: Option<(&'r [f32], &'r [f32], &'r [f32])>,
+    near: &'r mut [f32],
+    near_lab: &'r mut [u32],
+    best: &'r mut [f32],
+    best_lab: &'r mut [u32],
+}
+
+/// Step 2 of the module for one plane over the columns `c0..c1` of a row: the nearest extent
+/// along each ray, and the best claim so far. Eight pixels at a time, without branches: this loop
+/// runs for every pixel of every candidate's extent.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn claim_span(rows: Rows<'_>, c0: usize, c1: usize, ys: &RowY<'_>, n: &[f32; 3], d: f32, lab: u32, t: &Tests) {
+    let Rows { xs, drow, nrow, near, near_lab, best, best_lab } = rows;
+    let (n0, n1, n2) = (f32x8::splat(n[0]), f32x8::splat(n[1]), f32x8::splat(n[2]));
+    let (md, labv) = (f32x8::splat(-d), u32x8::splat(lab));
+    let (zmax, zero, rel, abs) = (f32x8::splat(t.zmax), f32x8::ZERO, f32x8::splat(t.rel), f32x8::splat(t.abs));
+    let (quarter, cos2) = (f32x8::splat(0.25), f32x8::splat(t.cos2));
+    let fill = if t.fill { !f32x8::ZERO } else { f32x8::ZERO };
+    let load = |s: &[f32], i: usize| -> f32x8 {
+        let s = &s[i..i + 8];
+        f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
+    };
+    let store = |s: &mut [f32], i: usize, v: f32x8| s[i..i + 8].copy_from_slice(v.as_array());
+    let load_lab = |s: &[u32], i: usize| -> u32x8 {
+        let s = &s[i..i + 8];
+        u32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
+    };
+    let store_lab = |s: &mut [u32], i: usize, v: u32x8| s[i..i + 8].copy_from_slice(v.as_array());
+    let mut i = c0;
+    while i < c1 {
+        // The last lanes of a span past its end are recomputed from the span's end backwards:
+        // pixels are independent and the update is idempotent, so doing one twice is harmless —
+        // except when the row is shorter than eight pixels, handled one by one.
+        if c1 - c0 < 8 {
+            for c in c0..c1 {
+                claim_pixel(xs, drow, nrow, near, near_lab, best, best_lab, c, ys.at(c), n, d, lab, t);
+            }
+            return;
+        }
+        let c = i.min(c1 - 8);
+        let x = load(xs, c);
+        let y = match ys {
+            RowY::Const(y) => f32x8::splat(*y),
+            RowY::PerPixel(yr) => load(yr, c),
+        };
+        let a = n0 * x + n1 * y + n2;
+        let zp = md / a;
+        let z = load(drow, c);
+        // Facing the ray, and both depths within reach.
+        let ok = a.simd_lt(zero) & !z.simd_gt(zmax) & !zp.simd_gt(zmax);
+        let (nr, nl) = (load(near, c), load_lab(near_lab, c));
+        let nearer = ok & zp.simd_lt(nr);
+        store(near, c, nearer.select(zp, nr));
+        store_lab(near_lab, c, nearer.select(labv, nl));
+        let has_depth = z.simd_gt(zero);
+        let res = (z - zp).abs();
+        // Unknown normals pass; otherwise |cos| ≥ cos_min, squared.
+        let normal_pass = match nrow {
+            None => !f32x8::ZERO,
+            Some((nx, ny, nz)) => {
+                let (p, q, r) = (load(nx, c), load(ny, c), load(nz, c));
+                let len2 = p * p + q * q + r * r;
+                let dot = p * n0 + q * n1 + r * n2;
+                !len2.simd_gt(quarter) | (dot * dot).simd_ge(cos2 * len2)
+            }
+        };
+        // With depth: the residual, within the tolerance; without: the nearest plane, when holes
+        // are filled.
+        let key = has_depth.select(res, zp);
+        let admissible = has_depth.select(res.simd_le(rel * z + abs) & normal_pass, fill);
+        let (b, bl) = (load(best, c), load_lab(best_lab, c));
+        let better = ok & admissible & key.simd_lt(b);
+        store(best, c, better.select(key, b));
+        store_lab(best_lab, c, better.select(labv, bl));
+        i = c + 8;
+    }
+}
+
+/// [`claim_span`] for one pixel.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn claim_pixel(
+    xs: &[f32],
+    drow: &[f32],
+    nrow: Option<(&[f32], &[f32], &[f32])>,
+    near: &mut [f32],
+    near_lab: &mut [u32],
+    best: &mut [f32],
+    best_lab: &mut [u32],
+    c: usize,
+    y: f32,
+    n: &[f32; 3],
+    d: f32,
+    lab: u32,
+    t: &Tests,
+) {
+    let a = n[0] * xs[c] + n[1] * y + n[2];
+    let zp = -d / a;
+    let z = drow[c];
+    if !(a < 0.0) || z > t.zmax || zp > t.zmax {
+        return;
+    }
+    if zp < near[c] {
+        near[c] = zp;
+        near_lab[c] = lab;
+    }
+    let (key, admissible) = if z > 0.0 {
+        let res = (z - zp).abs();
+        let normal_pass = match nrow {
+            None => true,
+            Some((nx, ny, nz)) => {
+                let (p, q, r) = (nx[c], ny[c], nz[c]);
+                let len2 = p * p + q * q + r * r;
+                let dot = p * n[0] + q * n[1] + r * n[2];
+                !(len2 > 0.25) || dot * dot >= t.cos2 * len2
+            }
+        };
+        (res, res <= t.rel * z + t.abs && normal_pass)
+    } else {
+        (zp, t.fill)
+    };
+    if admissible && key < best[c] {
+        best[c] = key;
+        best_lab[c] = lab;
+    }
+}
+
 /// Claims every pixel of one target frame. Pixels farther than `max_depth` (metres) stay
 /// unclaimed (the fit's rule, applied in every frame).
 pub fn claim_frame(
@@ -263,13 +429,21 @@ pub fn claim_frame(
     let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
     let fill = settings.fill_holes;
     let zmax = max_depth as f32;
+    let tests = Tests { rel, abs, zmax, fill, cos2: if cos_min > 0.0 { cos_min * cos_min } else { 0.0 } };
     let mut cursor = vec![0usize; k];
     let mut best = vec![f32::INFINITY; w];
-    let mut best_lab = vec![0u8; w];
+    // Labels on lanes as wide as the depths (see `claim_span`).
+    let mut best_lab = vec![0u32; w];
     let mut near = vec![f32::INFINITY; w];
-    let mut near_lab = vec![0u8; w];
+    let mut near_lab = vec![0u32; w];
+    let mut scratch = SCRATCH.with(Cell::take);
+    let Scratch { ext, refused, near_claim, across, filled, open } = &mut scratch;
     // The nearest extent at each pixel (0 = none), for the fattening correction.
-    let mut ext = vec![0u8; w * h];
+    zeroed(ext, w * h);
+    // Pixels claimed without depth (hole filling), and pixels with depth left unclaimed: the
+    // later steps look only at these, in ascending order.
+    filled.clear();
+    open.clear();
 
     for r in 0..h {
         let (xs, ys) = rays.row(r);
@@ -281,84 +455,94 @@ pub fn claim_frame(
             while s < spans.len() && (spans[s].row as usize) < r {
                 s += 1;
             }
-            let lab = (j + 1) as u8;
+            let lab = (j + 1) as u32;
             while s < spans.len() && spans[s].row as usize == r {
                 touched = true;
                 let (c0, c1) = (spans[s].c0 as usize, spans[s].c1 as usize);
-                for c in c0..c1 {
-                    let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
-                    if !(a < 0.0) {
-                        continue;
-                    }
-                    let zp = -p.d / a;
-                    let z = drow[c];
-                    if z > zmax || zp > zmax {
-                        continue;
-                    }
-                    if z > 0.0 {
-                        let tol = rel * z + abs;
-                        if zp < near[c] {
-                            near[c] = zp;
-                            near_lab[c] = lab;
-                        }
-                        let res = (z - zp).abs();
-                        if res <= tol && res < best[c] && normal_ok(normals, r * w + c, &p.n, cos_min) {
-                            best[c] = res;
-                            best_lab[c] = lab;
-                        }
-                    } else {
-                        if zp < near[c] {
-                            near[c] = zp;
-                            near_lab[c] = lab;
-                        }
-                        if fill && zp < best[c] {
-                            best[c] = zp;
-                            best_lab[c] = lab;
-                        }
-                    }
-                }
+                let nrow = normals.map(|(nx, ny, nz)| {
+                    let i = r * w;
+                    (&nx[i..i + w], &ny[i..i + w], &nz[i..i + w])
+                });
+                let rows = Rows {
+                    xs,
+                    drow,
+                    nrow,
+                    near: &mut near,
+                    near_lab: &mut near_lab,
+                    best: &mut best,
+                    best_lab: &mut best_lab,
+                };
+                claim_span(rows, c0, c1, &ys, &p.n, p.d, lab, &tests);
                 s += 1;
             }
             cursor[j] = s;
         }
         if !touched {
+            open.extend((0..w).filter(|&c| drow[c] > 0.0).map(|c| (r * w + c) as u32));
             continue;
         }
-        let lrow = &mut out.labels[r * w..(r + 1) * w];
+        // Runs of one label are counted in locals: counting each pixel straight into its label's
+        // slot makes every pixel wait for the previous one's store.
+        let (mut vis_lab, mut vis_n) = (0u32, 0usize);
+        let (mut in_lab, mut in_n) = (0u32, 0usize);
         for c in 0..w {
+            let z = drow[c];
             let nl = near_lab[c];
             if nl != 0 {
-                ext[r * w + c] = nl;
-                let z = drow[c];
                 let visible = !(z > 0.0) || z >= near[c] - (rel * z + abs);
-                if visible {
-                    out.visible[nl as usize - 1] += 1;
+                if nl != vis_lab {
+                    if vis_lab != 0 {
+                        out.visible[vis_lab as usize - 1] += vis_n;
+                    }
+                    (vis_lab, vis_n) = (nl, 0);
                 }
-                near_lab[c] = 0;
-                near[c] = f32::INFINITY;
+                vis_n += visible as usize;
             }
             let bl = best_lab[c];
             if bl != 0 {
-                lrow[c] = bl;
-                out.inside[bl as usize - 1] += 1;
-                if !(drow[c] > 0.0) {
-                    out.filled[bl as usize - 1] += 1;
+                if bl != in_lab {
+                    if in_lab != 0 {
+                        out.inside[in_lab as usize - 1] += in_n;
+                    }
+                    (in_lab, in_n) = (bl, 0);
                 }
-                best_lab[c] = 0;
-                best[c] = f32::INFINITY;
+                in_n += 1;
+                if !(z > 0.0) {
+                    filled.push((r * w + c) as u32);
+                }
+            } else if z > 0.0 {
+                open.push((r * w + c) as u32);
             }
         }
+        if vis_lab != 0 {
+            out.visible[vis_lab as usize - 1] += vis_n;
+        }
+        if in_lab != 0 {
+            out.inside[in_lab as usize - 1] += in_n;
+        }
+        for (dst, &l) in out.labels[r * w..(r + 1) * w].iter_mut().zip(&best_lab) {
+            *dst = l as u8;
+        }
+        for (dst, &l) in ext[r * w..(r + 1) * w].iter_mut().zip(&near_lab) {
+            *dst = l as u8;
+        }
+        best_lab.fill(0);
+        best.fill(f32::INFINITY);
+        near_lab.fill(0);
+        near.fill(f32::INFINITY);
     }
     if fill {
-        unfill_occluded(&mut out, &prepared[..k], maps, rays, settings);
+        unfill_occluded(&mut out, filled, &prepared[..k], maps, rays, settings);
     }
     if settings.grow {
-        grow(&mut out, &ext, &prepared[..k], maps, rays, normals, settings, zmax);
+        grow(&mut out, ext, open, refused, &prepared[..k], maps, rays, normals, settings, zmax);
     }
-    unfatten(&mut out, &ext, &prepared[..k], maps, rays, settings);
+    unfatten(&mut out, ext, open, &prepared[..k], maps, rays, settings);
     if settings.fatten_px > 0 {
-        reclaim_fattened(&mut out, &ext, &prepared[..k], maps, rays, settings, zmax);
+        claimed_within(&out.labels, w, h, settings.fatten_px, across, near_claim);
+        reclaim_fattened(&mut out, ext, open, near_claim, &prepared[..k], maps, rays, settings, zmax);
     }
+    SCRATCH.with(|c| c.set(scratch));
     Ok(out)
 }
 
@@ -369,9 +553,12 @@ pub fn claim_frame(
 /// pixels with depth along one of the 8 directions, the first within the radius) is that band and
 /// belongs to A. Requiring two consecutive pixels keeps the scattered band pixels that escaped the
 /// fattening (and were claimed directly) from pulling the edge into the occluder itself.
+#[allow(clippy::too_many_arguments)]
 fn reclaim_fattened(
     out: &mut Claims,
     ext: &[u8],
+    open: &[u32],
+    claim_near: &[bool],
     prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
@@ -390,12 +577,14 @@ fn reclaim_fattened(
         labels[j] == lab && depth[j] > 0.0
     };
     let mut fix = Vec::new();
-    for r in 0..h {
-        let (xs, ys) = rays.row(r as usize);
-        for c in 0..w {
-            let i = (r * w + c) as usize;
+    for &i in open {
+        let i = i as usize;
+        let (r, c) = row_col(i, out.width);
+        let (r, c) = (r as isize, c as isize);
+        {
+            let (xs, ys) = rays.row(r as usize);
             let z = depth[i];
-            if out.labels[i] != 0 || !(z > 0.0 && z <= zmax) {
+            if out.labels[i] != 0 || !(z > 0.0 && z <= zmax) || !claim_near[i] {
                 continue;
             }
             let tol = rel * z + abs;
@@ -453,6 +642,47 @@ fn reclaim_fattened(
     }
 }
 
+/// Row and column of pixel `i` in rows of `w` pixels. Pixel indices fit in 32 bits, and the
+/// 32-bit division costs a fraction of the 64-bit one in these per-pixel loops.
+#[inline(always)]
+fn row_col(i: usize, w: usize) -> (usize, usize) {
+    let (i, w) = (i as u32, w as u32);
+    ((i / w) as usize, (i % w) as usize)
+}
+
+/// Whether a claimed pixel lies within `radius` (Chebyshev distance) of each pixel: a separable
+/// maximum filter, so that the neighbourhood scans skip pixels far from every claim (most
+/// unclaimed pixels are inside occluders). Written here: imageproc's dilation goes through a
+/// distance transform, several times slower for a radius of a few pixels.
+fn claimed_within(labels: &[u8], w: usize, h: usize, radius: usize, across: &mut Vec<bool>, out: &mut Vec<bool>) {
+    across.clear();
+    across.extend(labels.iter().map(|&l| l != 0));
+    out.clear();
+    out.extend_from_slice(across);
+    for r in 0..h {
+        let (src, dst) = (&out[r * w..(r + 1) * w], &mut across[r * w..(r + 1) * w]);
+        for o in 1..=radius.min(w.saturating_sub(1)) {
+            for (d, &s) in dst[o..].iter_mut().zip(&src[..w - o]) {
+                *d |= s;
+            }
+            for (d, &s) in dst[..w - o].iter_mut().zip(&src[o..]) {
+                *d |= s;
+            }
+        }
+    }
+    out.clear();
+    out.extend_from_slice(across);
+    for o in 1..=radius.min(h.saturating_sub(1)) {
+        let n = (h - o) * w;
+        for (d, &s) in out[o * w..].iter_mut().zip(&across[..n]) {
+            *d |= s;
+        }
+        for (d, &s) in out[..n].iter_mut().zip(&across[o * w..]) {
+            *d |= s;
+        }
+    }
+}
+
 /// How far (pixels) MVS may bleed a foreground depth over a background surface.
 const FATTEN_PX: usize = 3;
 
@@ -464,6 +694,7 @@ const FATTEN_PX: usize = 3;
 fn unfatten(
     out: &mut Claims,
     ext: &[u8],
+    open: &[u32],
     prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
@@ -473,10 +704,11 @@ fn unfatten(
     let depth = &maps.depth.0.data;
     let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
     let mut fix = Vec::new();
-    for r in 0..h {
-        let (xs, ys) = rays.row(r);
-        for c in 0..w {
-            let i = r * w + c;
+    for &i in open {
+        let i = i as usize;
+        let (r, c) = row_col(i, w);
+        {
+            let (xs, ys) = rays.row(r);
             let a_lab = ext[i];
             let z = depth[i];
             if a_lab == 0 || out.labels[i] != 0 || !(z > 0.0) {
@@ -524,6 +756,7 @@ const HOLE_LOOK: usize = 4;
 /// with missing depth) and is unclaimed again.
 fn unfill_occluded(
     out: &mut Claims,
+    filled: &[u32],
     prepared: &[Prepared],
     maps: &FrameMaps,
     rays: &Rays,
@@ -532,45 +765,55 @@ fn unfill_occluded(
     let (w, h) = (out.width, out.height);
     let depth = &maps.depth.0.data;
     let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    // The first depth looking from pixel `i` along `stride`, within `steps` (∞: none).
+    let first = |i: usize, stride: isize, steps: usize| -> f32 {
+        if steps >= HOLE_LOOK {
+            // Away from the border: all four loads, then a select chain (which step first has
+            // depth is unpredictable, so branching on it costs more than the loads).
+            let at = |s: isize| depth[(i as isize + stride * s) as usize];
+            let (z1, z2, z3, z4) = (at(1), at(2), at(3), at(4));
+            let f = if z4 > 0.0 { z4 } else { f32::INFINITY };
+            let f = if z3 > 0.0 { z3 } else { f };
+            let f = if z2 > 0.0 { z2 } else { f };
+            return if z1 > 0.0 { z1 } else { f };
+        }
+        (1..=steps as isize)
+            .map(|s| depth[(i as isize + stride * s) as usize])
+            .find(|&z| z > 0.0)
+            .unwrap_or(f32::INFINITY)
+    };
     let mut undo = Vec::new();
-    for r in 0..h {
+    for &i in filled {
+        let i = i as usize;
+        let l = out.labels[i];
+        if l == 0 || depth[i] > 0.0 {
+            continue;
+        }
+        let (r, c) = row_col(i, w);
         let (xs, ys) = rays.row(r);
-        for c in 0..w {
-            let i = r * w + c;
-            let l = out.labels[i];
-            if l == 0 || depth[i] > 0.0 {
-                continue;
-            }
-            let p = &prepared[l as usize - 1];
-            let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
-            let zp = -p.d / a;
-            let limit = zp - (rel * zp + abs);
-            let mut nearer = 0;
-            for (dr, dc) in [(0isize, -1isize), (0, 1), (-1, 0), (1, 0)] {
-                for step in 1..=HOLE_LOOK as isize {
-                    let (rr, cc) = (r as isize + dr * step, c as isize + dc * step);
-                    if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
-                        break;
-                    }
-                    let z = depth[rr as usize * w + cc as usize];
-                    if z > 0.0 {
-                        if z < limit {
-                            nearer += 1;
-                        }
-                        break;
-                    }
-                }
-            }
-            if nearer >= 2 {
-                undo.push(i);
-            }
+        let p = &prepared[l as usize - 1];
+        let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+        let zp = -p.d / a;
+        let limit = zp - (rel * zp + abs);
+        let wi = w as isize;
+        let nearer = (first(i, -1, c) < limit) as u32
+            + (first(i, 1, w - 1 - c) < limit) as u32
+            + (first(i, -wi, r) < limit) as u32
+            + (first(i, wi, h - 1 - r) < limit) as u32;
+        if nearer >= 2 {
+            undo.push(i);
         }
     }
     for i in undo {
         let k = out.labels[i] as usize - 1;
         out.labels[i] = 0;
         out.inside[k] -= 1;
-        out.filled[k] -= 1;
+    }
+    for &i in filled {
+        let l = out.labels[i as usize];
+        if l != 0 {
+            out.filled[l as usize - 1] += 1;
+        }
     }
 }
 
@@ -578,10 +821,16 @@ fn unfill_occluded(
 /// first: candidate (pixel, plane) steps are taken in order of their residual relative to the
 /// tolerance, so where two planes could both grow into a region (a window recessed in its facade,
 /// where both pass the depth test), each pixel goes to the plane that explains it better.
+///
+/// Growth starts from the unclaimed pixels `open` next to a claim. Whether a key frame saw a step's
+/// point as another plane is asked only when the step is taken (most queued steps are overtaken by
+/// a better one first), and a refusal is remembered per pixel.
 #[allow(clippy::too_many_arguments)]
 fn grow(
     out: &mut Claims,
     ext: &[u8],
+    open: &[u32],
+    refused: &mut Vec<u8>,
     prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
@@ -592,14 +841,15 @@ fn grow(
     let (w, h) = (out.width, out.height);
     let depth = &maps.depth.0.data;
     let cos_min = settings.normal_max_deg.to_radians().cos() as f32;
-    // Residual / tolerance when pixel `i` passes plane `k`'s tests.
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    // Residual / tolerance when pixel `i` passes plane `k`'s tests, all but the key frames' views.
     let cost = |i: usize, k: usize| -> Option<f32> {
         let z = depth[i];
         if !(z > 0.0 && z <= zmax) {
             return None;
         }
         let p = &prepared[k];
-        let (r, c) = (i / w, i % w);
+        let (r, c) = row_col(i, w);
         let (xs, ys) = rays.row(r);
         let (x, y) = (xs[c], ys.at(c));
         let a = p.n[0] * x + p.n[1] * y + p.n[2];
@@ -607,7 +857,7 @@ fn grow(
             return None;
         }
         let zp = -p.d / a;
-        let tol = settings.depth_rel as f32 * z + settings.depth_abs_m as f32;
+        let tol = rel * z + abs;
         let res = (z - zp).abs();
         if res > tol || !normal_ok(normals, i, &p.n, cos_min) {
             return None;
@@ -628,51 +878,77 @@ fn grow(
         if !(uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]) {
             return None;
         }
-        // A key frame of this plane saw the point and labelled it as another plane: not ours.
-        if ext[i] as usize != k + 1 && p.views.iter().any(|v| v.saw_as_other(&xt, &p.ids, settings)) {
-            return None;
-        }
         Some(res / tol)
     };
-    let labels = &mut out.labels;
+    // A key frame of plane `k` saw pixel `i`'s point and labelled it as another plane: not ours.
+    let seen_as_other = |i: usize, k: usize| -> bool {
+        if ext[i] as usize == k + 1 {
+            return false;
+        }
+        let (r, c) = row_col(i, w);
+        let (xs, ys) = rays.row(r);
+        let xt = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * depth[i] as f64;
+        let p = &prepared[k];
+        p.views.iter().any(|v| v.saw_as_other(&xt, &p.ids, settings))
+    };
+    // Per pixel: the label whose step was refused there (0 = none).
+    zeroed(refused, w * h);
     // Min-heap of (cost, pixel, label); costs are in [0, 1], so their bits order like the values.
     let mut heap: BinaryHeap<Reverse<(u32, u32, u8)>> = BinaryHeap::new();
-    let push_neighbours = |i: usize, lab: u8, labels: &[u8], heap: &mut BinaryHeap<Reverse<(u32, u32, u8)>>| {
-        let (r, c) = (i / w, i % w);
-        let k = lab as usize - 1;
-        let mut at = |j: usize| {
-            if labels[j] == 0 {
-                if let Some(e) = cost(j, k) {
+    for &j in open {
+        let j = j as usize;
+        if !(depth[j] <= zmax) {
+            continue;
+        }
+        let (r, c) = row_col(j, w);
+        let labels = &out.labels;
+        let near = [
+            if c > 0 { labels[j - 1] } else { 0 },
+            if c + 1 < w { labels[j + 1] } else { 0 },
+            if r > 0 { labels[j - w] } else { 0 },
+            if r + 1 < h { labels[j + w] } else { 0 },
+        ];
+        for (m, &lab) in near.iter().enumerate() {
+            if lab != 0 && !near[..m].contains(&lab) {
+                if let Some(e) = cost(j, lab as usize - 1) {
                     heap.push(Reverse((e.to_bits(), j as u32, lab)));
                 }
             }
-        };
-        if c > 0 {
-            at(i - 1);
-        }
-        if c + 1 < w {
-            at(i + 1);
-        }
-        if r > 0 {
-            at(i - w);
-        }
-        if r + 1 < h {
-            at(i + w);
-        }
-    };
-    for i in 0..w * h {
-        if labels[i] != 0 {
-            push_neighbours(i, labels[i], labels, &mut heap);
         }
     }
+    let labels = &mut out.labels;
     while let Some(Reverse((_, j, lab))) = heap.pop() {
         let j = j as usize;
-        if labels[j] != 0 {
+        if labels[j] != 0 || refused[j] == lab {
+            continue;
+        }
+        if seen_as_other(j, lab as usize - 1) {
+            refused[j] = lab;
             continue;
         }
         labels[j] = lab;
         out.grown[lab as usize - 1] += 1;
-        push_neighbours(j, lab, labels, &mut heap);
+        let (r, c) = row_col(j, w);
+        let k = lab as usize - 1;
+        let mut at = |i: usize| {
+            if labels[i] == 0 && refused[i] != lab {
+                if let Some(e) = cost(i, k) {
+                    heap.push(Reverse((e.to_bits(), i as u32, lab)));
+                }
+            }
+        };
+        if c > 0 {
+            at(j - 1);
+        }
+        if c + 1 < w {
+            at(j + 1);
+        }
+        if r > 0 {
+            at(j - w);
+        }
+        if r + 1 < h {
+            at(j + w);
+        }
     }
 }
 

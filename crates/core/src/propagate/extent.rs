@@ -165,8 +165,11 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
     if n < 3 || width == 0 || height == 0 {
         return;
     }
-    let mut crossings: Vec<(u32, f64)> = Vec::new();
+    // Crossings of each row's centre line with the edges, gathered row by row (a counting sort:
+    // most rows cross a polygon twice, so only their few crossings need ordering).
     let hf = height as f64;
+    let mut edges = Vec::with_capacity(n);
+    let (mut rmin, mut rmax) = (u32::MAX, 0u32);
     for i in 0..n {
         let (p, q) = (polygon[i], polygon[(i + 1) % n]);
         if !(p[0].is_finite() && p[1].is_finite() && q[0].is_finite() && q[1].is_finite()) || p[1] == q[1] {
@@ -176,35 +179,54 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
         // Rows with centre y = r + 0.5 in [lo.y, hi.y).
         let ra = (lo[1] - 0.5).ceil().clamp(0.0, hf) as u32;
         let rb = (hi[1] - 0.5).ceil().clamp(0.0, hf) as u32;
-        let slope = (hi[0] - lo[0]) / (hi[1] - lo[1]);
-        for r in ra..rb {
-            let y = r as f64 + 0.5;
-            crossings.push((r, lo[0] + (y - lo[1]) * slope));
+        if ra < rb {
+            rmin = rmin.min(ra);
+            rmax = rmax.max(rb);
+            edges.push((ra, rb, lo, (hi[0] - lo[0]) / (hi[1] - lo[1])));
         }
     }
-    crossings.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    let wf = width as f64;
-    let mut i = 0;
-    while i < crossings.len() {
-        let row = crossings[i].0;
-        let mut j = i;
-        while j < crossings.len() && crossings[j].0 == row {
-            j += 1;
+    if edges.is_empty() {
+        return;
+    }
+    let rows = (rmax - rmin) as usize;
+    let mut start = vec![0usize; rows + 1];
+    for &(ra, rb, _, _) in &edges {
+        for r in ra..rb {
+            start[(r - rmin) as usize + 1] += 1;
         }
-        for pair in crossings[i..j].chunks_exact(2) {
-            let c0 = (pair[0].1 - 0.5).ceil().clamp(0.0, wf) as u32;
-            let c1 = (pair[1].1 - 0.5).ceil().clamp(0.0, wf) as u32;
+    }
+    for r in 0..rows {
+        start[r + 1] += start[r];
+    }
+    let mut xs = vec![0f64; start[rows]];
+    let mut fill = start.clone();
+    for &(ra, rb, lo, slope) in &edges {
+        for r in ra..rb {
+            let y = r as f64 + 0.5;
+            let k = (r - rmin) as usize;
+            xs[fill[k]] = lo[0] + (y - lo[1]) * slope;
+            fill[k] += 1;
+        }
+    }
+    let wf = width as f64;
+    for k in 0..rows {
+        let row_xs = &mut xs[start[k]..start[k + 1]];
+        row_xs.sort_unstable_by(f64::total_cmp);
+        let row = rmin + k as u32;
+        for pair in row_xs.chunks_exact(2) {
+            let c0 = (pair[0] - 0.5).ceil().clamp(0.0, wf) as u32;
+            let c1 = (pair[1] - 0.5).ceil().clamp(0.0, wf) as u32;
             if c1 > c0 {
                 out.push(Span { row, c0, c1 });
             }
         }
-        i = j;
     }
 }
 
 /// Sorts spans and merges overlapping or touching ones of the same row.
 pub fn union(mut spans: Vec<Span>) -> Vec<Span> {
-    spans.sort_unstable();
+    // Stable sort: spans arrive as a few runs already in order (one per polygon), which it merges.
+    spans.sort();
     let mut out: Vec<Span> = Vec::with_capacity(spans.len());
     for s in spans {
         match out.last_mut() {

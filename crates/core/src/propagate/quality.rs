@@ -1,6 +1,6 @@
 //! Turning a frame's label map into its records: per-label plane parameters and statistics, and the
 //! frame's quality (coverage, residuals, the review flag).
-use super::rays::Rays;
+use super::rays::{Rays, RowY};
 use super::source::{FrameInfo, FrameMaps};
 use super::PropagateSettings;
 use crate::plane::Plane;
@@ -8,6 +8,7 @@ use crate::records::{FramePlanes, LabelRecord, Quality};
 use crate::sink::FrameResult;
 use image::GrayImage;
 use std::collections::BTreeMap;
+use wide::f32x8;
 
 /// One plane of a frame's answer, before numbering.
 #[derive(Clone, Debug)]
@@ -54,34 +55,96 @@ pub fn frame_result(
     }
     let mut acc = vec![Acc::default(); n];
     let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel, settings.depth_abs_m);
     for r in 0..h {
         let (xs, ys) = rays.row(r);
-        for c in 0..w {
-            let l = labels[r * w + c] as usize;
+        let lrow = &labels[r * w..(r + 1) * w];
+        let drow = &depth[r * w..(r + 1) * w];
+        // A run of one label is summed in locals first: summing each pixel straight into its
+        // label's slot makes every pixel wait for the previous one's store.
+        let mut c = 0;
+        while c < w {
+            let l = lrow[c] as usize;
+            let start = c;
+            while c < w && lrow[c] as usize == l {
+                c += 1;
+            }
             if l == 0 || l > n {
                 continue;
             }
-            let a = &mut acc[l - 1];
-            a.pixels += 1;
-            let z = depth[r * w + c] as f64;
-            if !(z > 0.0) {
-                continue;
-            }
             let p = &answers[l - 1].plane_cam;
-            let ray = nalgebra::Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0);
-            a.with_depth += 1;
-            a.depth_sum += z;
-            if let Some(zp) = p.ray_depth(&ray) {
-                let res = (z - zp).abs();
-                a.abs_res += res;
-                if res <= settings.tolerance(z) {
-                    a.inliers += 1;
-                    let dist = p.signed_distance(&(ray * z).into());
-                    a.sq += dist * dist;
+            let mut run = Acc { pixels: (c - start) as u64, ..Acc::default() };
+            // Eight pixels at a time in f32 (every labelled pixel of every frame passes here), the
+            // few left over one by one.
+            let mut cc = start;
+            {
+                let (nx, ny, nz, d) = (p.n.x as f32, p.n.y as f32, p.n.z as f32, p.d as f32);
+                let (n0, n1, n2, dv, md) =
+                    (f32x8::splat(nx), f32x8::splat(ny), f32x8::splat(nz), f32x8::splat(d), f32x8::splat(-d));
+                let (zero, tiny, relv, absv) =
+                    (f32x8::ZERO, f32x8::splat(1e-12), f32x8::splat(rel as f32), f32x8::splat(abs as f32));
+                let (mut depth_sum, mut abs_res, mut sq) = (f32x8::ZERO, f32x8::ZERO, f32x8::ZERO);
+                let (mut with_depth, mut inliers) = (0u64, 0u64);
+                let load = |s: &[f32], i: usize| -> f32x8 {
+                    let s = &s[i..i + 8];
+                    f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
+                };
+                while cc + 8 <= c {
+                    let z = load(drow, cc);
+                    let y = match ys {
+                        RowY::Const(y) => f32x8::splat(y),
+                        RowY::PerPixel(yr) => load(yr, cc),
+                    };
+                    let a = n0 * load(xs, cc) + n1 * y + n2;
+                    let zp = md / a;
+                    let valid = z.simd_gt(zero);
+                    let hit = valid & a.abs().simd_ge(tiny) & zp.simd_gt(zero);
+                    let res = hit.select((z - zp).abs(), z);
+                    let inlier = hit & res.simd_le(relv * z + absv);
+                    // Signed distance of the point z·ray to the plane.
+                    let dist = a * z + dv;
+                    with_depth += valid.to_bitmask().count_ones() as u64;
+                    inliers += inlier.to_bitmask().count_ones() as u64;
+                    depth_sum += valid.select(z, zero);
+                    abs_res += valid.select(res, zero);
+                    sq += inlier.select(dist * dist, zero);
+                    cc += 8;
                 }
-            } else {
-                a.abs_res += z;
+                run.with_depth = with_depth;
+                run.inliers = inliers;
+                run.depth_sum = depth_sum.reduce_add() as f64;
+                run.abs_res = abs_res.reduce_add() as f64;
+                run.sq = sq.reduce_add() as f64;
             }
+            let (nx, ny, nz, d) = (p.n.x, p.n.y, p.n.z, p.d);
+            for cc in cc..c {
+                let z = drow[cc] as f64;
+                if !(z > 0.0) {
+                    continue;
+                }
+                run.with_depth += 1;
+                run.depth_sum += z;
+                let a = nx * xs[cc] as f64 + ny * ys.at(cc) as f64 + nz;
+                let zp = -d / a;
+                if a.abs() < 1e-12 || !(zp > 0.0) {
+                    run.abs_res += z;
+                    continue;
+                }
+                let res = (z - zp).abs();
+                run.abs_res += res;
+                if res <= rel * z + abs {
+                    run.inliers += 1;
+                    let dist = a * z + d;
+                    run.sq += dist * dist;
+                }
+            }
+            let t = &mut acc[l - 1];
+            t.pixels += run.pixels;
+            t.with_depth += run.with_depth;
+            t.inliers += run.inliers;
+            t.sq += run.sq;
+            t.abs_res += run.abs_res;
+            t.depth_sum += run.depth_sum;
         }
     }
     let mut order: Vec<usize> = (0..n).filter(|&i| acc[i].pixels > 0).collect();
@@ -106,9 +169,13 @@ pub fn frame_result(
             rms_m: if s.inliers > 0 { (s.sq / s.inliers as f64).sqrt() } else { 0.0 },
         });
     }
+    let mut table = [0u8; 256];
+    for (t, &m) in table.iter_mut().zip(&remap) {
+        *t = m;
+    }
     let mut img = GrayImage::new(w as u32, h as u32);
     for (dst, &l) in img.as_mut().iter_mut().zip(labels) {
-        *dst = remap.get(l as usize).copied().unwrap_or(0);
+        *dst = table[l as usize];
     }
     let total: Acc = acc.iter().fold(Acc::default(), |mut t, a| {
         t.pixels += a.pixels;
