@@ -28,7 +28,7 @@ use super::source::FrameMaps;
 use super::PropagateSettings;
 use crate::error::Result;
 use crate::plane::Plane;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use planeforge_colmap::{CameraModel, Pose};
 use std::cell::Cell;
 use std::cmp::Reverse;
@@ -114,6 +114,8 @@ struct Prepared<'a> {
 /// A key frame of a candidate as seen from the target: target camera → key camera, and what the
 /// key frame saw.
 struct KeyView<'a> {
+    /// The rotation as a matrix: applied to every point growth asks about.
+    rotation: Matrix3<f64>,
     key_from_target: Pose,
     entry: &'a KeyEntry,
     /// fx, fy, cx, cy of a pinhole key camera: growth asks every candidate pixel, and the general
@@ -131,7 +133,8 @@ impl<'a> KeyView<'a> {
             _ => None,
         }
         .filter(|k| k[0].is_finite() && k[1].is_finite() && k[0] != 0.0 && k[1] != 0.0);
-        KeyView { key_from_target, entry, pinhole }
+        let rotation = key_from_target.rotation.to_rotation_matrix().into_inner();
+        KeyView { rotation, key_from_target, entry, pinhole }
     }
 
     /// Pixel of a key-camera point in front of the camera.
@@ -153,7 +156,7 @@ impl KeyView<'_> {
     /// Whether the key frame saw the target-camera point `x` (in its image, not behind something
     /// nearer) and labelled it as a plane other than `ids`, or cut it out of this plane as a hole.
     fn saw_as_other(&self, x: &Vector3<f64>, ids: &[u32], settings: &PropagateSettings) -> bool {
-        let y = self.key_from_target.rotation * x + self.key_from_target.translation;
+        let y = self.rotation * x + self.key_from_target.translation;
         if !(y.z > 0.0) {
             return false;
         }
@@ -250,6 +253,69 @@ struct Scratch {
 
 thread_local! {
     static SCRATCH: Cell<Scratch> = Cell::new(Scratch::default());
+}
+
+/// The runs of the nearest extent's and the best claim's labels along a row, counted.
+#[derive(Default)]
+struct RowRuns {
+    vis_lab: u32,
+    vis_n: usize,
+    in_lab: u32,
+    in_n: usize,
+}
+
+impl RowRuns {
+    /// One pixel: its visibility and claim counted, and listed when claimed without depth
+    /// (`filled`) or unclaimed with depth (`open`).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn pixel(
+        &mut self,
+        out: &mut Claims,
+        filled: &mut Vec<u32>,
+        open: &mut Vec<u32>,
+        i: usize,
+        z: f32,
+        near: f32,
+        nl: u32,
+        bl: u32,
+        rel: f32,
+        abs: f32,
+    ) {
+        if nl != self.vis_lab {
+            if self.vis_lab != 0 {
+                out.visible[self.vis_lab as usize - 1] += self.vis_n;
+            }
+            (self.vis_lab, self.vis_n) = (nl, 0);
+        }
+        if nl != 0 {
+            self.vis_n += (!(z > 0.0) || z >= near - (rel * z + abs)) as usize;
+        }
+        if bl != self.in_lab {
+            if self.in_lab != 0 {
+                out.inside[self.in_lab as usize - 1] += self.in_n;
+            }
+            (self.in_lab, self.in_n) = (bl, 0);
+        }
+        if bl != 0 {
+            self.in_n += 1;
+            if !(z > 0.0) {
+                filled.push(i as u32);
+            }
+        } else if z > 0.0 {
+            open.push(i as u32);
+        }
+    }
+
+    fn flush(&mut self, out: &mut Claims) {
+        if self.vis_lab != 0 {
+            out.visible[self.vis_lab as usize - 1] += self.vis_n;
+        }
+        if self.in_lab != 0 {
+            out.inside[self.in_lab as usize - 1] += self.in_n;
+        }
+        *self = RowRuns::default();
+    }
 }
 
 /// `v` as `n` default values, reusing its memory.
@@ -482,44 +548,47 @@ pub fn claim_frame(
             continue;
         }
         // Runs of one label are counted in locals: counting each pixel straight into its label's
-        // slot makes every pixel wait for the previous one's store.
-        let (mut vis_lab, mut vis_n) = (0u32, 0usize);
-        let (mut in_lab, mut in_n) = (0u32, 0usize);
-        for c in 0..w {
-            let z = drow[c];
-            let nl = near_lab[c];
-            if nl != 0 {
-                let visible = !(z > 0.0) || z >= near[c] - (rel * z + abs);
-                if nl != vis_lab {
-                    if vis_lab != 0 {
-                        out.visible[vis_lab as usize - 1] += vis_n;
-                    }
-                    (vis_lab, vis_n) = (nl, 0);
+        // slot makes every pixel wait for the previous one's store. Eight pixels at a time where
+        // they continue the current runs (almost everywhere), one by one elsewhere.
+        let mut runs = RowRuns::default();
+        let (tolr, tola) = (f32x8::splat(rel), f32x8::splat(abs));
+        let mut c = 0;
+        while c + 8 <= w {
+            let nl = u32x8::new(std::array::from_fn(|k| near_lab[c + k]));
+            let bl = u32x8::new(std::array::from_fn(|k| best_lab[c + k]));
+            if !(nl.simd_eq(u32x8::splat(runs.vis_lab)).all() && bl.simd_eq(u32x8::splat(runs.in_lab)).all()) {
+                for k in c..c + 8 {
+                    runs.pixel(&mut out, filled, open, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
                 }
-                vis_n += visible as usize;
+                c += 8;
+                continue;
             }
-            let bl = best_lab[c];
-            if bl != 0 {
-                if bl != in_lab {
-                    if in_lab != 0 {
-                        out.inside[in_lab as usize - 1] += in_n;
-                    }
-                    (in_lab, in_n) = (bl, 0);
-                }
-                in_n += 1;
-                if !(z > 0.0) {
-                    filled.push((r * w + c) as u32);
-                }
-            } else if z > 0.0 {
-                open.push((r * w + c) as u32);
+            let z = f32x8::new(std::array::from_fn(|k| drow[c + k]));
+            let has_depth = z.simd_gt(f32x8::ZERO);
+            if runs.vis_lab != 0 {
+                let nr = f32x8::new(std::array::from_fn(|k| near[c + k]));
+                let visible = !has_depth | z.simd_ge(nr - (tolr * z + tola));
+                runs.vis_n += visible.to_bitmask().count_ones() as usize;
             }
+            let has = has_depth.to_bitmask();
+            let (mut listed, list) = if runs.in_lab != 0 {
+                runs.in_n += 8;
+                // Claimed without depth.
+                (!has & 0xff, &mut *filled)
+            } else {
+                // Unclaimed with depth.
+                (has, &mut *open)
+            };
+            while listed != 0 {
+                list.push((r * w + c) as u32 + listed.trailing_zeros());
+                listed &= listed - 1;
+            }
+            c += 8;
         }
-        if vis_lab != 0 {
-            out.visible[vis_lab as usize - 1] += vis_n;
+        for k in c..w {
+            runs.pixel(&mut out, filled, open, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
         }
-        if in_lab != 0 {
-            out.inside[in_lab as usize - 1] += in_n;
-        }
+        runs.flush(&mut out);
         for (dst, &l) in out.labels[r * w..(r + 1) * w].iter_mut().zip(&best_lab) {
             *dst = l as u8;
         }
@@ -588,20 +657,40 @@ fn reclaim_fattened(
                 continue;
             }
             let tol = rel * z + abs;
+            // The nearest solid ground along the eight directions (the first direction wins a
+            // tie, so later ones look only nearer than what was found).
             let mut found: Option<(isize, u8)> = None;
+            let mut within = reach;
+            let interior = r > reach && c > reach && r + reach + 1 < h && c + reach + 1 < w;
             for (dr, dc) in [(0isize, -1isize), (0, 1), (-1, 0), (1, 0), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
-                for step in 1..=reach {
-                    let (rr, cc) = (r + dr * step, c + dc * step);
-                    if rr < 0 || cc < 0 || rr >= h || cc >= w {
-                        break;
-                    }
-                    let lab = out.labels[(rr * w + cc) as usize];
-                    if lab != 0 && solid(&out.labels, rr, cc, lab) && solid(&out.labels, rr + dr, cc + dc, lab) {
-                        if found.is_none_or(|(s, _)| step < s) {
-                            found = Some((step, lab));
+                let stride = dr * w + dc;
+                for step in 1..=within {
+                    let lab = if interior {
+                        // Both pixels are inside the map.
+                        let j = (i as isize + stride * step) as usize;
+                        let lab = out.labels[j];
+                        if lab == 0 || !(depth[j] > 0.0) {
+                            continue;
                         }
-                        break;
-                    }
+                        let k = (j as isize + stride) as usize;
+                        if out.labels[k] != lab || !(depth[k] > 0.0) {
+                            continue;
+                        }
+                        lab
+                    } else {
+                        let (rr, cc) = (r + dr * step, c + dc * step);
+                        if rr < 0 || cc < 0 || rr >= h || cc >= w {
+                            break;
+                        }
+                        let lab = out.labels[(rr * w + cc) as usize];
+                        if !(lab != 0 && solid(&out.labels, rr, cc, lab) && solid(&out.labels, rr + dr, cc + dc, lab)) {
+                            continue;
+                        }
+                        lab
+                    };
+                    found = Some((step, lab));
+                    within = step - 1;
+                    break;
                 }
             }
             let Some((_, lab)) = found else { continue };
@@ -782,14 +871,59 @@ fn unfill_occluded(
             .find(|&z| z > 0.0)
             .unwrap_or(f32::INFINITY)
     };
+    let load = |i: usize| -> f32x8 {
+        let s = &depth[i..i + 8];
+        f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
+    };
+    // `first` for eight pixels in a row at once.
+    let first8 = |i: usize, stride: isize| -> f32x8 {
+        let at = |s: isize| load((i as isize + stride * s) as usize);
+        let (z1, z2, z3, z4) = (at(1), at(2), at(3), at(4));
+        let zero = f32x8::ZERO;
+        let f = z4.simd_gt(zero).select(z4, f32x8::splat(f32::INFINITY));
+        let f = z3.simd_gt(zero).select(z3, f);
+        let f = z2.simd_gt(zero).select(z2, f);
+        z1.simd_gt(zero).select(z1, f)
+    };
+    let look = HOLE_LOOK;
     let mut undo = Vec::new();
-    for &i in filled {
-        let i = i as usize;
+    let mut j = 0;
+    while j < filled.len() {
+        let i = filled[j] as usize;
+        let (r, c) = row_col(i, w);
+        // Eight consecutive filled pixels of one plane, away from the border (most of them).
+        if j + 8 <= filled.len()
+            && filled[j + 7] as usize == i + 7
+            && r >= look
+            && r + look < h
+            && c >= look
+            && c + 7 + look < w
+            && out.labels[i..i + 8].iter().all(|&l| l == out.labels[i])
+        {
+            let (xs, ys) = rays.row(r);
+            let p = &prepared[out.labels[i] as usize - 1];
+            let x = f32x8::new([xs[c], xs[c + 1], xs[c + 2], xs[c + 3], xs[c + 4], xs[c + 5], xs[c + 6], xs[c + 7]]);
+            let y = f32x8::new(std::array::from_fn(|k| ys.at(c + k)));
+            let a = f32x8::splat(p.n[0]) * x + f32x8::splat(p.n[1]) * y + f32x8::splat(p.n[2]);
+            let zp = f32x8::splat(-p.d) / a;
+            let limit = zp - (f32x8::splat(rel) * zp + f32x8::splat(abs));
+            let wi = w as isize;
+            let one = f32x8::ONE;
+            let count = |f: f32x8| f.simd_lt(limit).select(one, f32x8::ZERO);
+            let nearer = count(first8(i, -1)) + count(first8(i, 1)) + count(first8(i, -wi)) + count(first8(i, wi));
+            let mut undone = nearer.simd_ge(f32x8::splat(2.0)).to_bitmask();
+            while undone != 0 {
+                undo.push(i + undone.trailing_zeros() as usize);
+                undone &= undone - 1;
+            }
+            j += 8;
+            continue;
+        }
+        j += 1;
         let l = out.labels[i];
         if l == 0 || depth[i] > 0.0 {
             continue;
         }
-        let (r, c) = row_col(i, w);
         let (xs, ys) = rays.row(r);
         let p = &prepared[l as usize - 1];
         let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
@@ -809,11 +943,20 @@ fn unfill_occluded(
         out.labels[i] = 0;
         out.inside[k] -= 1;
     }
+    // Counted by runs of one label (see the claim pass).
+    let (mut run_lab, mut run) = (0u8, 0usize);
     for &i in filled {
         let l = out.labels[i as usize];
-        if l != 0 {
-            out.filled[l as usize - 1] += 1;
+        if l != run_lab {
+            if run_lab != 0 {
+                out.filled[run_lab as usize - 1] += run;
+            }
+            (run_lab, run) = (l, 0);
         }
+        run += 1;
+    }
+    if run_lab != 0 {
+        out.filled[run_lab as usize - 1] += run;
     }
 }
 
@@ -893,8 +1036,12 @@ fn grow(
     };
     // Per pixel: the label whose step was refused there (0 = none).
     zeroed(refused, w * h);
-    // Min-heap of (cost, pixel, label); costs are in [0, 1], so their bits order like the values.
-    let mut heap: BinaryHeap<Reverse<(u32, u32, u8)>> = BinaryHeap::new();
+    // Min-heap of (cost, pixel, label) packed into one integer, which orders them in that order
+    // with one comparison; costs are in [0, 1], so their bits order like the values.
+    let pack = |cost: f32, pixel: usize, lab: u8| -> u128 {
+        (cost.to_bits() as u128) << 64 | (pixel as u128) << 8 | lab as u128
+    };
+    let mut heap: BinaryHeap<Reverse<u128>> = BinaryHeap::new();
     for &j in open {
         let j = j as usize;
         if !(depth[j] <= zmax) {
@@ -911,14 +1058,14 @@ fn grow(
         for (m, &lab) in near.iter().enumerate() {
             if lab != 0 && !near[..m].contains(&lab) {
                 if let Some(e) = cost(j, lab as usize - 1) {
-                    heap.push(Reverse((e.to_bits(), j as u32, lab)));
+                    heap.push(Reverse(pack(e, j, lab)));
                 }
             }
         }
     }
     let labels = &mut out.labels;
-    while let Some(Reverse((_, j, lab))) = heap.pop() {
-        let j = j as usize;
+    while let Some(Reverse(top)) = heap.pop() {
+        let (j, lab) = (((top >> 8) as u64 & ((1 << 56) - 1)) as usize, top as u8);
         if labels[j] != 0 || refused[j] == lab {
             continue;
         }
@@ -933,7 +1080,7 @@ fn grow(
         let mut at = |i: usize| {
             if labels[i] == 0 && refused[i] != lab {
                 if let Some(e) = cost(i, k) {
-                    heap.push(Reverse((e.to_bits(), i as u32, lab)));
+                    heap.push(Reverse(pack(e, i, lab)));
                 }
             }
         };

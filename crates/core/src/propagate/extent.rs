@@ -14,6 +14,7 @@ use crate::error::Result;
 use crate::plane::Plane;
 use nalgebra::{Unit, Vector2, Vector3};
 use planeforge_colmap::{Camera, CameraModel, Pose};
+use std::cell::Cell;
 
 /// Two orthonormal directions spanning a plane with unit normal `n`.
 pub fn basis(n: &Unit<Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
@@ -159,6 +160,18 @@ fn densify_3d(pts: &[Vector3<f64>], camera: &Camera) -> Result<Vec<Vector3<f64>>
     Ok(out)
 }
 
+#[derive(Default)]
+struct SpanBuffers {
+    edges: Vec<(u32, u32, [f64; 2], f64)>,
+    start: Vec<usize>,
+    xs: Vec<f64>,
+    fill: Vec<usize>,
+}
+
+thread_local! {
+    static SPAN_BUFFERS: Cell<SpanBuffers> = Cell::new(SpanBuffers::default());
+}
+
 /// Intervals [c0, c1) of each row whose pixel centres lie inside one polygon (even-odd).
 fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Vec<Span>) {
     let n = polygon.len();
@@ -168,7 +181,10 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
     // Crossings of each row's centre line with the edges, gathered row by row (a counting sort:
     // most rows cross a polygon twice, so only their few crossings need ordering).
     let hf = height as f64;
-    let mut edges = Vec::with_capacity(n);
+    // Buffers of the thread, kept between polygons (a facade brings dozens of window holes).
+    let mut buf = SPAN_BUFFERS.with(Cell::take);
+    let SpanBuffers { edges, start, xs, fill } = &mut buf;
+    edges.clear();
     let (mut rmin, mut rmax) = (u32::MAX, 0u32);
     for i in 0..n {
         let (p, q) = (polygon[i], polygon[(i + 1) % n]);
@@ -185,12 +201,10 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
             edges.push((ra, rb, lo, (hi[0] - lo[0]) / (hi[1] - lo[1])));
         }
     }
-    if edges.is_empty() {
-        return;
-    }
-    let rows = (rmax - rmin) as usize;
-    let mut start = vec![0usize; rows + 1];
-    for &(ra, rb, _, _) in &edges {
+    let rows = (rmax.saturating_sub(rmin)) as usize;
+    start.clear();
+    start.resize(rows + 1, 0);
+    for &(ra, rb, _, _) in edges.iter() {
         for r in ra..rb {
             start[(r - rmin) as usize + 1] += 1;
         }
@@ -198,9 +212,11 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
     for r in 0..rows {
         start[r + 1] += start[r];
     }
-    let mut xs = vec![0f64; start[rows]];
-    let mut fill = start.clone();
-    for &(ra, rb, lo, slope) in &edges {
+    xs.clear();
+    xs.resize(start[rows], 0.0);
+    fill.clear();
+    fill.extend_from_slice(start);
+    for &(ra, rb, lo, slope) in edges.iter() {
         for r in ra..rb {
             let y = r as f64 + 0.5;
             let k = (r - rmin) as usize;
@@ -221,6 +237,7 @@ fn polygon_spans(polygon: &[[f64; 2]], width: usize, height: usize, out: &mut Ve
             }
         }
     }
+    SPAN_BUFFERS.with(|c| c.set(buf));
 }
 
 /// Sorts spans and merges overlapping or touching ones of the same row.

@@ -54,6 +54,8 @@ pub fn frame_result(
         depth_sum: f64,
     }
     let mut acc = vec![Acc::default(); n];
+    // The labelled runs (pixel index, length, label), to write the renumbered image run by run.
+    let mut runs: Vec<(u32, u32, u8)> = Vec::new();
     let depth = &maps.depth.0.data;
     let (rel, abs) = (settings.depth_rel, settings.depth_abs_m);
     for r in 0..h {
@@ -72,6 +74,7 @@ pub fn frame_result(
             if l == 0 || l > n {
                 continue;
             }
+            runs.push(((r * w + start) as u32, (c - start) as u32, l as u8));
             let p = &answers[l - 1].plane_cam;
             let mut run = Acc { pixels: (c - start) as u64, ..Acc::default() };
             // Eight pixels at a time in f32 (every labelled pixel of every frame passes here), the
@@ -169,13 +172,10 @@ pub fn frame_result(
             rms_m: if s.inliers > 0 { (s.sq / s.inliers as f64).sqrt() } else { 0.0 },
         });
     }
-    let mut table = [0u8; 256];
-    for (t, &m) in table.iter_mut().zip(&remap) {
-        *t = m;
-    }
     let mut img = GrayImage::new(w as u32, h as u32);
-    for (dst, &l) in img.as_mut().iter_mut().zip(labels) {
-        *dst = table[l as usize];
+    let buf: &mut [u8] = img.as_mut();
+    for &(i, len, l) in &runs {
+        buf[i as usize..(i + len) as usize].fill(remap[l as usize]);
     }
     let total: Acc = acc.iter().fold(Acc::default(), |mut t, a| {
         t.pixels += a.pixels;
