@@ -1164,3 +1164,78 @@ pub fn accumulate(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    /// The eight-pixel claim pass gives every pixel what the one-pixel version gives it, for rows
+    /// of either ray layout, spans of every length and start, holes, unknown normals and depths
+    /// past the limit.
+    #[test]
+    fn eight_pixel_pass_matches_the_pixel_one() {
+        let mut rng = Pcg64::seed_from_u64(7);
+        let w = 61;
+        for round in 0..400 {
+            let xs: Vec<f32> = (0..w).map(|c| (c as f32 - 30.0) / 40.0).collect();
+            let yr: Vec<f32> = (0..w).map(|_| rng.random_range(-0.4..0.6)).collect();
+            let drow: Vec<f32> =
+                (0..w).map(|_| if rng.random_bool(0.2) { 0.0 } else { rng.random_range(2.0..60.0) }).collect();
+            let normals: Vec<Vec<f32>> =
+                (0..3).map(|_| (0..w).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
+            let with_normals = round % 3 != 0;
+            let nrow = with_normals.then(|| (&normals[0][..], &normals[1][..], &normals[2][..]));
+            let t = Tests { rel: 0.03, abs: 0.05, zmax: 50.0, fill: round % 2 == 0, cos2: 0.94 };
+            let n = Vector3::new(rng.random_range(-0.3..0.3), rng.random_range(0.5..1.0), rng.random_range(-0.5..0.5))
+                .normalize();
+            let n = [n.x as f32, n.y as f32, n.z as f32];
+            let d = rng.random_range(1.0..3.0f32);
+            let per_pixel = round % 2 == 1;
+            let ys = if per_pixel { RowY::PerPixel(&yr) } else { RowY::Const(yr[0]) };
+            let c0 = rng.random_range(0..w);
+            let c1 = rng.random_range(c0..=w);
+            // Earlier planes' state: some pixels already claimed or nearer.
+            let near0: Vec<f32> = (0..w)
+                .map(|_| if rng.random_bool(0.5) { f32::INFINITY } else { rng.random_range(1.0..40.0) })
+                .collect();
+            let best0: Vec<f32> =
+                (0..w).map(|_| if rng.random_bool(0.5) { f32::INFINITY } else { rng.random_range(0.0..0.5) }).collect();
+            let (mut near, mut near_lab, mut best, mut best_lab) =
+                (near0.clone(), vec![1u32; w], best0.clone(), vec![1u32; w]);
+            let rows = Rows {
+                xs: &xs,
+                drow: &drow,
+                nrow,
+                near: &mut near,
+                near_lab: &mut near_lab,
+                best: &mut best,
+                best_lab: &mut best_lab,
+            };
+            claim_span(rows, c0, c1, &ys, &n, d, 2, &t);
+            let (mut near_p, mut near_lab_p, mut best_p, mut best_lab_p) = (near0, vec![1u32; w], best0, vec![1u32; w]);
+            for c in c0..c1 {
+                claim_pixel(
+                    &xs,
+                    &drow,
+                    nrow,
+                    &mut near_p,
+                    &mut near_lab_p,
+                    &mut best_p,
+                    &mut best_lab_p,
+                    c,
+                    ys.at(c),
+                    &n,
+                    d,
+                    2,
+                    &t,
+                );
+            }
+            assert_eq!(near_lab, near_lab_p, "round {round}: nearest extent");
+            assert_eq!(best_lab, best_lab_p, "round {round}: claims");
+            assert_eq!(near, near_p, "round {round}: nearest depths");
+            assert_eq!(best, best_p, "round {round}: best residuals");
+        }
+    }
+}
