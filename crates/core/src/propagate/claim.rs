@@ -367,17 +367,16 @@ fn claim_span(rows: Rows<'_>, c0: usize, c1: usize, ys: &RowY<'_>, n: &[f32; 3],
         u32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
     };
     let store_lab = |s: &mut [u32], i: usize, v: u32x8| s[i..i + 8].copy_from_slice(v.as_array());
+    if c1 - c0 < 8 {
+        for c in c0..c1 {
+            claim_pixel(xs, drow, nrow, near, near_lab, best, best_lab, c, ys.at(c), n, d, lab, t);
+        }
+        return;
+    }
     let mut i = c0;
     while i < c1 {
-        // The last lanes of a span past its end are recomputed from the span's end backwards:
-        // pixels are independent and the update is idempotent, so doing one twice is harmless —
-        // except when the row is shorter than eight pixels, handled one by one.
-        if c1 - c0 < 8 {
-            for c in c0..c1 {
-                claim_pixel(xs, drow, nrow, near, near_lab, best, best_lab, c, ys.at(c), n, d, lab, t);
-            }
-            return;
-        }
+        // A span whose length is not a multiple of eight ends with the eight pixels before its
+        // end, repeating a few: pixels are independent and the update is idempotent.
         let c = i.min(c1 - 8);
         let x = load(xs, c);
         let y = match ys {
