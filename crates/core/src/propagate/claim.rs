@@ -20,6 +20,7 @@
 //! Coverage of a plane is its claimed pixels over its predicted visible area: the pixels where it
 //! is the nearest extent along the ray and nothing seen in the depth map is in front of it.
 use super::extent::{self, Span};
+use super::lanes::{f32s, put_f32s, put_u32s, u32s};
 use super::moments::Moments;
 use super::plane_map::{KeyEntry, PlaneMap, PlaneRecord};
 use super::quality::Answer;
@@ -357,16 +358,7 @@ fn claim_span(rows: Rows<'_>, c0: usize, c1: usize, ys: &RowY<'_>, n: &[f32; 3],
     let (zmax, zero, rel, abs) = (f32x8::splat(t.zmax), f32x8::ZERO, f32x8::splat(t.rel), f32x8::splat(t.abs));
     let (quarter, cos2) = (f32x8::splat(0.25), f32x8::splat(t.cos2));
     let fill = if t.fill { !f32x8::ZERO } else { f32x8::ZERO };
-    let load = |s: &[f32], i: usize| -> f32x8 {
-        let s = &s[i..i + 8];
-        f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
-    };
-    let store = |s: &mut [f32], i: usize, v: f32x8| s[i..i + 8].copy_from_slice(v.as_array());
-    let load_lab = |s: &[u32], i: usize| -> u32x8 {
-        let s = &s[i..i + 8];
-        u32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
-    };
-    let store_lab = |s: &mut [u32], i: usize, v: u32x8| s[i..i + 8].copy_from_slice(v.as_array());
+    let (load, store, load_lab, store_lab) = (f32s, put_f32s, u32s, put_u32s);
     if c1 - c0 < 8 {
         for c in c0..c1 {
             claim_pixel(xs, drow, nrow, near, near_lab, best, best_lab, c, ys.at(c), n, d, lab, t);
@@ -553,8 +545,8 @@ pub fn claim_frame(
         let (tolr, tola) = (f32x8::splat(rel), f32x8::splat(abs));
         let mut c = 0;
         while c + 8 <= w {
-            let nl = u32x8::new(std::array::from_fn(|k| near_lab[c + k]));
-            let bl = u32x8::new(std::array::from_fn(|k| best_lab[c + k]));
+            let nl = u32s(&near_lab, c);
+            let bl = u32s(&best_lab, c);
             if !(nl.simd_eq(u32x8::splat(runs.vis_lab)).all() && bl.simd_eq(u32x8::splat(runs.in_lab)).all()) {
                 for k in c..c + 8 {
                     runs.pixel(&mut out, filled, open, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
@@ -562,10 +554,10 @@ pub fn claim_frame(
                 c += 8;
                 continue;
             }
-            let z = f32x8::new(std::array::from_fn(|k| drow[c + k]));
+            let z = f32s(drow, c);
             let has_depth = z.simd_gt(f32x8::ZERO);
             if runs.vis_lab != 0 {
-                let nr = f32x8::new(std::array::from_fn(|k| near[c + k]));
+                let nr = f32s(&near, c);
                 let visible = !has_depth | z.simd_ge(nr - (tolr * z + tola));
                 runs.vis_n += visible.to_bitmask().count_ones() as usize;
             }
@@ -870,10 +862,7 @@ fn unfill_occluded(
             .find(|&z| z > 0.0)
             .unwrap_or(f32::INFINITY)
     };
-    let load = |i: usize| -> f32x8 {
-        let s = &depth[i..i + 8];
-        f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
-    };
+    let load = |i: usize| f32s(depth, i);
     // `first` for eight pixels in a row at once.
     let first8 = |i: usize, stride: isize| -> f32x8 {
         let at = |s: isize| load((i as isize + stride * s) as usize);
@@ -901,7 +890,7 @@ fn unfill_occluded(
         {
             let (xs, ys) = rays.row(r);
             let p = &prepared[out.labels[i] as usize - 1];
-            let x = f32x8::new([xs[c], xs[c + 1], xs[c + 2], xs[c + 3], xs[c + 4], xs[c + 5], xs[c + 6], xs[c + 7]]);
+            let x = f32s(xs, c);
             let y = f32x8::new(std::array::from_fn(|k| ys.at(c + k)));
             let a = f32x8::splat(p.n[0]) * x + f32x8::splat(p.n[1]) * y + f32x8::splat(p.n[2]);
             let zp = f32x8::splat(-p.d) / a;

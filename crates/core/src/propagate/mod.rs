@@ -27,6 +27,7 @@ pub mod claim;
 pub mod classic;
 pub mod extent;
 pub mod keys;
+mod lanes;
 pub mod moments;
 pub mod plane_map;
 pub mod quality;

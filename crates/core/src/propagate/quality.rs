@@ -1,5 +1,6 @@
 //! Turning a frame's label map into its records: per-label plane parameters and statistics, and the
 //! frame's quality (coverage, residuals, the review flag).
+use super::lanes::f32s;
 use super::rays::{Rays, RowY};
 use super::source::{FrameInfo, FrameMaps};
 use super::PropagateSettings;
@@ -88,10 +89,7 @@ pub fn frame_result(
                     (f32x8::ZERO, f32x8::splat(1e-12), f32x8::splat(rel as f32), f32x8::splat(abs as f32));
                 let (mut depth_sum, mut abs_res, mut sq) = (f32x8::ZERO, f32x8::ZERO, f32x8::ZERO);
                 let (mut with_depth, mut inliers) = (0u64, 0u64);
-                let load = |s: &[f32], i: usize| -> f32x8 {
-                    let s = &s[i..i + 8];
-                    f32x8::new([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
-                };
+                let load = f32s;
                 while cc + 8 <= c {
                     let z = load(drow, cc);
                     let y = match ys {
