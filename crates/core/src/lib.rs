@@ -11,6 +11,7 @@ pub mod fit;
 pub mod labels;
 pub mod out;
 pub mod plane;
+pub mod project;
 pub mod propagate;
 pub mod ransac;
 pub mod records;

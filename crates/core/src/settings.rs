@@ -59,8 +59,16 @@ impl Settings {
     }
     /// Reads `PROJECT/planeforge.toml`.
     pub fn load(project_dir: &Path) -> Result<Settings> {
+        Settings::load_with(project_dir, &[])
+    }
+    /// Reads `PROJECT/planeforge.toml` with `table.key = value` overrides applied over the file
+    /// before it is checked (a command's flags; see `project::Overrides`).
+    pub fn load_with(project_dir: &Path, overrides: &[(String, toml::Value)]) -> Result<Settings> {
         let path = project_dir.join(CONFIG_FILE);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        if !overrides.is_empty() {
+            return Settings::load_overridden(project_dir, &path, &text, overrides);
+        }
         let mut settings: Settings = toml::from_str(&text).map_err(|e| {
             let msg = e.message().trim_end().to_string();
             match e.span() {
@@ -75,6 +83,47 @@ impl Settings {
         if let Err(problem) = settings.check() {
             let at = line_of_key(&text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default();
             return Err(Error::format(&path, format!("{at}{}", problem.msg)));
+        }
+        Ok(settings)
+    }
+    fn load_overridden(
+        project_dir: &Path,
+        path: &Path,
+        text: &str,
+        overrides: &[(String, toml::Value)],
+    ) -> Result<Settings> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| {
+            let msg = e.message().trim_end().to_string();
+            match e.span() {
+                Some(span) => {
+                    let (line, col) = line_col(text, span.start);
+                    Error::format(path, format!("line {line} column {col}: {msg}"))
+                }
+                None => Error::format(path, msg),
+            }
+        })?;
+        for (key, value) in overrides {
+            let Some((section, name)) = key.split_once('.') else {
+                return Err(Error::Invalid(format!("override {key:?}: expected TABLE.KEY (e.g. fit.max_depth_m)")));
+            };
+            let entry = table.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let Some(t) = entry.as_table_mut() else {
+                return Err(Error::Invalid(format!("override {key:?}: {section} is not a table")));
+            };
+            t.insert(name.to_string(), value.clone());
+        }
+        let mut settings: Settings = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
+            Error::Invalid(format!("{}: with overrides: {}", path.display(), e.message().trim_end()))
+        })?;
+        settings.project_dir = project_dir.to_path_buf();
+        if let Err(problem) = settings.check() {
+            let from_override = overrides.iter().any(|(k, _)| k == &format!("{}.{}", problem.table, problem.key));
+            let at = if from_override {
+                format!("override {}.{}: ", problem.table, problem.key)
+            } else {
+                line_of_key(text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default()
+            };
+            return Err(Error::format(path, format!("{at}{}", problem.msg)));
         }
         Ok(settings)
     }

@@ -265,6 +265,7 @@ fn propagate_street(dir: &Path, key: &str, fresh: bool) -> anyhow::Result<()> {
         out: None,
         jobs: None,
         json: false,
+        set: Vec::new(),
     })?;
     write_atomic(&marker, key.as_bytes())?;
     Ok(())

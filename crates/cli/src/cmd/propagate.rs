@@ -3,12 +3,10 @@
 use crate::progress;
 use anyhow::{bail, Context};
 use indicatif::ProgressBar;
-use planeforge_core::out::OutWriter;
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::propagate::run::Progress;
-use planeforge_core::propagate::{self, load_key_labels, FrameSource, Method, SceneSource};
-use planeforge_core::scale::{self, Metric};
-use planeforge_core::scene::{Scene, SceneOptions};
-use planeforge_core::settings::Settings;
+use planeforge_core::propagate::{self, Method};
+use planeforge_core::scene::Scene;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -39,6 +37,10 @@ pub struct Args {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Override a project setting for this run, e.g. `--set fit.max_depth_m=40` (repeatable; the
+    /// keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 fn parse_method(s: &str) -> Result<Method, String> {
@@ -46,30 +48,32 @@ fn parse_method(s: &str) -> Result<Method, String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut settings = Settings::load(&args.project)?;
+    let mut overrides = Overrides::none();
     if let Some(m) = args.method {
-        settings.propagate.method = m;
+        overrides.set("propagate.method", m.as_str());
     }
     if let Some(a) = args.ahead {
-        settings.propagate.ahead = a;
+        overrides.set("propagate.ahead", a as i64);
     }
     if let Some(b) = args.behind {
-        settings.propagate.behind = b;
+        overrides.set("propagate.behind", b as i64);
     }
-    settings.propagate.validate()?;
+    for s in &args.set {
+        overrides.assign(s).context("--set")?;
+    }
+    if let Some(out) = &args.out {
+        overrides.out_dir(out);
+    }
     if let Some(j) = args.jobs {
         rayon::ThreadPoolBuilder::new().num_threads(j.max(1)).build_global().ok();
     }
-    let options = SceneOptions {
-        model: settings.workspace.model.clone(),
-        depth_kind: Some(settings.depth_kind()?),
-        timestamps: settings.workspace.timestamps.as_ref().map(|t| settings.project_dir.join(t)),
-        scale: None,
-    };
-    let ws = settings.workspace_path();
-    let scene = Scene::open(&ws, &options).with_context(|| format!("opening the workspace {}", ws.display()))?;
-    let frames_only = SceneSource::new(&scene, Metric::identity());
-    let (keys, mut notes) = load_key_labels(&settings.labels_dir(), frames_only.frames());
+    let project = Project::open(&args.project, &overrides)
+        .with_context(|| format!("opening the project {}", args.project.display()))?;
+    let settings = &project.settings;
+    settings.propagate.validate()?;
+    let scene = &project.scene;
+    let keys = &project.keys;
+    let mut notes = project.label_notes.clone();
     if keys.is_empty() {
         for n in &notes {
             eprintln!("warning: {n}");
@@ -80,13 +84,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let targets = match &args.frames {
-        Some(list) => Some(parse_frames(list, &scene)?),
+        Some(list) => Some(parse_frames(list, scene)?),
         None => None,
     };
-    let (metric, scale_notes) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit)?;
-    let source = SceneSource::new(&scene, metric.clone());
-    let out_dir = args.out.clone().unwrap_or_else(|| settings.out_dir());
-    let sink = OutWriter::new(&out_dir)?;
+    let metric = project.metric()?.clone();
+    let scale_notes = &project.scale_notes;
+    let source = project.source()?;
+    let out_dir = project.out().path().to_path_buf();
+    let sink = project.out().writer()?;
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let on_progress = |p: Progress| {
         let Ok(mut b) = bar.lock() else { return };
@@ -106,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let report = propagate::propagate(
         &source,
-        &keys,
+        keys,
         &settings.fit,
         &settings.propagate,
         targets.as_deref(),
@@ -135,7 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{summary}");
     } else {
-        for n in &scale_notes {
+        for n in scale_notes {
             println!("{n}");
         }
         for n in &notes {
