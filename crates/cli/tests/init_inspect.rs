@@ -1,11 +1,16 @@
 //! `planeforge inspect` and `planeforge init`, run as the built binary on the PandaSet fixture
 //! and on small workspaces written here.
 use planeforge_colmap::{Camera, CameraModel, Image, Pose, Reconstruction};
-use planeforge_core::settings::Settings;
+use planeforge_core::project::{Overrides, Project};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+/// The project as every command opens it.
+fn open(dir: &Path) -> Project {
+    Project::open(dir, &Overrides::none()).unwrap()
+}
 
 fn pandaset() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/pandaset-002-front")
@@ -111,18 +116,20 @@ fn init_accepts_the_pandaset_gt_workspace() {
     assert!(out.contains("camera height of 2.15 m"), "{out}");
     assert!(project.join("labels").is_dir() && project.join("out").is_dir());
 
-    let settings = Settings::load(&project).unwrap();
+    let opened = open(&project);
+    let settings = &opened.settings;
     assert_eq!(settings.workspace_path().canonicalize().unwrap(), gt.canonicalize().unwrap());
     assert_eq!(settings.scale.camera_height, Some(2.15));
     assert_eq!(settings.workspace.depth, "geometric");
-    let scene = settings.open_scene().unwrap();
-    assert_eq!(scene.len(), 30);
+    assert_eq!(opened.scene.len(), 30);
+    // No road is labelled yet: the camera-height scale is not known, and says so.
+    assert!(opened.metric().is_err());
 
     // A second init does not overwrite the project unless asked to.
     let again = planeforge(&["init", project.to_str().unwrap(), "--colmap", gt.to_str().unwrap()]);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
-    assert_eq!(Settings::load(&project).unwrap().scale.camera_height, Some(2.15));
+    assert_eq!(open(&project).settings.scale.camera_height, Some(2.15));
     ok(&planeforge(&[
         "init",
         project.to_str().unwrap(),
@@ -132,9 +139,9 @@ fn init_accepts_the_pandaset_gt_workspace() {
         "--scale",
         "0.5",
     ]));
-    let settings = Settings::load(&project).unwrap();
-    assert_eq!((settings.scale.factor, settings.scale.camera_height), (Some(0.5), None));
-    assert_eq!(settings.open_scene().unwrap().scale, 0.5);
+    let opened = open(&project);
+    assert_eq!((opened.settings.scale.factor, opened.settings.scale.camera_height), (Some(0.5), None));
+    assert_eq!(opened.scene.scale, 0.5);
 }
 
 /// A workspace with a small text model and (optionally) its image files.
@@ -184,8 +191,8 @@ fn a_project_moves_with_its_workspace() {
 
     let after = dir.path().join("after");
     std::fs::rename(&before, &after).unwrap();
-    let settings = Settings::load(&after.join("proj")).unwrap();
-    let scene = settings.open_scene().unwrap();
+    let opened = open(&after.join("proj"));
+    let scene = &opened.scene;
     let names: Vec<&str> = scene.frames.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(names, ["11.png", "10.png", "9.png"]);
     assert_eq!(scene.workspace.root.canonicalize().unwrap(), after.join("ws").canonicalize().unwrap());

@@ -83,6 +83,54 @@ impl Header {
     }
 }
 
+/// Largest map read at all: 2^28 values (1 GiB of f32), beyond any camera planeforge handles.
+pub const MAX_MAP_VALUES: usize = 1 << 28;
+
+/// Dimensions a map file may have, checked against its header before the body is read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MapLimits {
+    pub max_width: usize,
+    pub max_height: usize,
+    /// Required channel count (None = any).
+    pub channels: Option<usize>,
+}
+
+impl MapLimits {
+    /// Only the global maximum.
+    pub const ANY: MapLimits = MapLimits { max_width: usize::MAX, max_height: usize::MAX, channels: None };
+
+    /// A map of a `width`×`height` image with `channels` channels (maps may be smaller).
+    pub fn for_image(width: u64, height: u64, channels: usize) -> MapLimits {
+        MapLimits {
+            max_width: usize::try_from(width).unwrap_or(usize::MAX),
+            max_height: usize::try_from(height).unwrap_or(usize::MAX),
+            channels: Some(channels),
+        }
+    }
+
+    fn check(&self, h: &Header, path: &Path) -> Result<()> {
+        let err = |msg: String| Err(Error::Binary { path: path.to_path_buf(), offset: 0, msg });
+        if let Some(c) = self.channels {
+            if h.channels != c {
+                return err(format!("expected a map with {c} channel(s), the header says {}", h.channels));
+            }
+        }
+        if h.width > self.max_width || h.height > self.max_height {
+            return err(format!(
+                "header says {}×{}, larger than its {}×{} image",
+                h.width, h.height, self.max_width, self.max_height
+            ));
+        }
+        if h.count > MAX_MAP_VALUES {
+            return err(format!(
+                "header says {}×{}×{} values, more than the {MAX_MAP_VALUES} read at most",
+                h.width, h.height, h.channels
+            ));
+        }
+        Ok(())
+    }
+}
+
 fn with_channels(m: DenseMap, channels: usize, path: &Path) -> Result<DenseMap> {
     if m.channels == channels {
         Ok(m)
@@ -126,6 +174,11 @@ impl DenseMap {
     /// the only large allocation is the map itself (a whole-file buffer beside it doubles the page
     /// faults, which costs more than the conversion).
     pub fn read(path: &Path) -> Result<DenseMap> {
+        DenseMap::read_within(path, MapLimits::ANY)
+    }
+    /// [`DenseMap::read`] refusing, before anything is allocated, a header whose dimensions exceed
+    /// `limits` (the frame's camera: a map is never larger than its image) or the channel count.
+    pub fn read_within(path: &Path, limits: MapLimits) -> Result<DenseMap> {
         let io = |e| fsio::io_err(path, e);
         let mut file = std::fs::File::open(path).map_err(io)?;
         let file_len = file.metadata().map_err(io)?.len();
@@ -133,6 +186,7 @@ impl DenseMap {
         let mut prefix = Vec::with_capacity(HEADER_MAX);
         (&mut file).take(HEADER_MAX as u64).read_to_end(&mut prefix).map_err(io)?;
         let h = Header::parse(&prefix, path)?;
+        limits.check(&h, path)?;
         h.check_body(usize::try_from(file_len).unwrap_or(usize::MAX).saturating_sub(h.len), path)?;
         let mut data = Vec::with_capacity(h.count);
         let mut pending = prefix.split_off(h.len);
@@ -234,6 +288,10 @@ impl DepthMap {
     pub fn read(path: &Path) -> Result<DepthMap> {
         DenseMap::read(path).and_then(|m| with_channels(m, 1, path)).map(DepthMap)
     }
+    /// A depth map of a `width`×`height` image (see [`DenseMap::read_within`]).
+    pub fn read_for_image(path: &Path, width: u64, height: u64) -> Result<DepthMap> {
+        DenseMap::read_within(path, MapLimits::for_image(width, height, 1)).map(DepthMap)
+    }
     pub fn width(&self) -> usize {
         self.0.width
     }
@@ -249,6 +307,10 @@ impl DepthMap {
 impl NormalMap {
     pub fn read(path: &Path) -> Result<NormalMap> {
         DenseMap::read(path).and_then(|m| with_channels(m, 3, path)).map(NormalMap)
+    }
+    /// A normal map of a `width`×`height` image (see [`DenseMap::read_within`]).
+    pub fn read_for_image(path: &Path, width: u64, height: u64) -> Result<NormalMap> {
+        DenseMap::read_within(path, MapLimits::for_image(width, height, 3)).map(NormalMap)
     }
     pub fn width(&self) -> usize {
         self.0.width

@@ -19,7 +19,7 @@ pub mod text;
 pub mod workspace;
 
 pub use camera::{Camera, CameraModel};
-pub use dense::{DenseMap, DepthMap, MapKind, NormalMap};
+pub use dense::{DenseMap, DepthMap, MapKind, MapLimits, NormalMap};
 pub use error::{Error, Result};
 pub use model::{model_format, Format, Image, Point2D, Point3D, Reconstruction, TrackElement};
 pub use pose::Pose;

@@ -10,13 +10,17 @@
 use crate::labels::raster::Mask;
 use crate::plane::Plane;
 use crate::ransac::{ransac_plane, RansacParams, Tolerance};
+use crate::settings::InvalidKey;
 use nalgebra::{Vector2, Vector3};
 use planeforge_colmap::{Camera, CameraModel, DenseMap, DepthMap, NormalMap, Pose};
 use serde::{Deserialize, Serialize};
 
+/// Largest accepted `ransac_iterations`: beyond this a fit takes minutes and gains nothing.
+pub const MAX_RANSAC_ITERATIONS: usize = 10_000_000;
+
 /// Fitting settings (`[fit]` in planeforge.toml).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FitSettings {
     /// Pixels farther than this (metres) are removed from a plane. Default 50.
     pub max_depth_m: f64,
@@ -26,7 +30,9 @@ pub struct FitSettings {
     pub threshold_rel: f64,
     /// Absolute part of the inlier threshold, metres. Default 0.02.
     pub threshold_abs_m: f64,
+    /// RANSAC iterations per plane. Default 1000.
     pub ransac_iterations: usize,
+    /// Seed of the random generator (same seed, same planes). Default 0.
     pub seed: u64,
     /// Minimum |cos| between a pixel's normal and the plane for the pixel to be an inlier.
     /// Default 0.85 (≈ 32°: normals from MVS or from sparse LiDAR depth are noisy).
@@ -62,6 +68,53 @@ impl Default for FitSettings {
 }
 
 impl FitSettings {
+    /// Rejects values that make fitting meaningless (NaN, negative, out of range), naming the key.
+    pub fn validate(&self) -> Result<(), InvalidKey> {
+        let bad = |key: &'static str, msg: String| Err(InvalidKey::new("fit", key, msg));
+        if !(self.max_depth_m.is_finite() && self.max_depth_m > 0.0) {
+            return bad("max_depth_m", format!("must be a positive number of metres, found {}", self.max_depth_m));
+        }
+        if !(0.0..=1.0).contains(&self.min_kept_fraction) {
+            return bad("min_kept_fraction", format!("must be within [0, 1], found {}", self.min_kept_fraction));
+        }
+        for (key, v) in [("threshold_rel", self.threshold_rel), ("threshold_abs_m", self.threshold_abs_m)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("must be a finite number >= 0, found {v}"));
+            }
+        }
+        if self.threshold_rel + self.threshold_abs_m <= 0.0 {
+            return bad(
+                "threshold_abs_m",
+                "threshold_rel and threshold_abs_m are both 0: no point is an inlier".into(),
+            );
+        }
+        if !(1..=MAX_RANSAC_ITERATIONS).contains(&self.ransac_iterations) {
+            return bad(
+                "ransac_iterations",
+                format!("must be within 1..={MAX_RANSAC_ITERATIONS}, found {}", self.ransac_iterations),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.normal_cos_min) {
+            return bad(
+                "normal_cos_min",
+                format!("is a cosine and must be within [0, 1], found {}", self.normal_cos_min),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.pixel_offset) {
+            return bad(
+                "pixel_offset",
+                format!("must be within [0, 1] (0.5 = pixel centre), found {}", self.pixel_offset),
+            );
+        }
+        if self.min_points < 3 {
+            return bad(
+                "min_points",
+                format!("must be at least 3 (a plane needs three points), found {}", self.min_points),
+            );
+        }
+        Ok(())
+    }
+
     /// Inlier distance in model units for a point at z-depth `depth` (model units).
     #[inline]
     pub fn tolerance(&self, depth: f64, scale: f64) -> f64 {

@@ -2,7 +2,7 @@
 //! lazy depth/normal maps. Coordinates are model units here; `scale` turns them into metres.
 use crate::error::{Error, Result};
 use nalgebra::Point3;
-use planeforge_colmap::{Camera, DenseMap, DepthMap, MapKind, NormalMap, Pose, Reconstruction, Workspace};
+use planeforge_colmap::{Camera, DenseMap, DepthMap, MapKind, MapLimits, NormalMap, Pose, Reconstruction, Workspace};
 use std::cmp::Ordering;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -49,6 +49,8 @@ pub struct Scene {
     pub depth_kind: MapKind,
     /// The sparse model the frames come from (cameras, images with keypoints, points).
     pub model: Reconstruction,
+    /// `workspace.images_dir` with every link resolved, when it exists: images must lie inside.
+    images_root: Option<PathBuf>,
 }
 
 impl Scene {
@@ -78,6 +80,12 @@ impl Scene {
                     ),
                 )
             })?;
+            if let Err(why) = confined_name(&image.name) {
+                return Err(Error::format(
+                    &workspace.sparse_dir,
+                    format!("image {} is named {:?}, which {why}; refusing the model", image.id, image.name),
+                ));
+            }
             let stem = stem_of(&image.name);
             if let Some(other) = stems.insert(stem.clone(), image.name.clone()) {
                 return Err(Error::format(
@@ -94,7 +102,15 @@ impl Scene {
                 cam_from_world: image.cam_from_world,
             });
         }
-        Ok(Scene { workspace, frames, scale, depth_kind: options.depth_kind.unwrap_or(MapKind::Geometric), model })
+        let images_root = std::fs::canonicalize(&workspace.images_dir).ok();
+        Ok(Scene {
+            workspace,
+            frames,
+            scale,
+            depth_kind: options.depth_kind.unwrap_or(MapKind::Geometric),
+            model,
+            images_root,
+        })
     }
     pub fn len(&self) -> usize {
         self.frames.len()
@@ -106,8 +122,24 @@ impl Scene {
     pub fn find(&self, stem_or_name: &str) -> Option<usize> {
         self.frames.iter().position(|f| f.stem == stem_or_name || f.name == stem_or_name)
     }
-    pub fn image_path(&self, index: usize) -> PathBuf {
-        self.workspace.images_dir.join(&self.frames[index].name)
+    /// The frame's image file: inside the workspace's image folder, links resolved (names that
+    /// leave it are refused when the scene is opened; a link inside it that points elsewhere is
+    /// refused here). A file that does not exist is returned as named.
+    pub fn image_path(&self, index: usize) -> Result<PathBuf> {
+        let name = &self.frames[index].name;
+        let path = self.workspace.images_dir.join(name);
+        let Ok(real) = std::fs::canonicalize(&path) else { return Ok(path) };
+        match &self.images_root {
+            Some(root) if real.starts_with(root) => Ok(path),
+            _ => Err(Error::format(
+                &path,
+                format!(
+                    "image {name:?} resolves to {}, outside the workspace's image folder {}; refused",
+                    real.display(),
+                    self.workspace.images_dir.display()
+                ),
+            )),
+        }
     }
     /// Camera centre of a frame in the world frame (model units).
     pub fn centre(&self, index: usize) -> Point3<f64> {
@@ -121,8 +153,9 @@ impl Scene {
         }
     }
     pub fn depth_of_kind(&self, index: usize, kind: MapKind) -> Result<Option<DepthMap>> {
-        match self.existing_map(self.workspace.depth_map_path(&self.frames[index].name, kind)) {
-            Some(path) => Ok(Some(DepthMap::read(&path)?)),
+        let f = &self.frames[index];
+        match self.existing_map(self.workspace.depth_map_path(&f.name, kind)) {
+            Some(path) => Ok(Some(DepthMap::read_for_image(&path, f.camera.width, f.camera.height)?)),
             None => Ok(None),
         }
     }
@@ -134,8 +167,9 @@ impl Scene {
         }
     }
     pub fn normals_of_kind(&self, index: usize, kind: MapKind) -> Result<Option<NormalMap>> {
-        match self.existing_map(self.workspace.normal_map_path(&self.frames[index].name, kind)) {
-            Some(path) => Ok(Some(NormalMap::read(&path)?)),
+        let f = &self.frames[index];
+        match self.existing_map(self.workspace.normal_map_path(&f.name, kind)) {
+            Some(path) => Ok(Some(NormalMap::read_for_image(&path, f.camera.width, f.camera.height)?)),
             None => Ok(None),
         }
     }
@@ -171,7 +205,10 @@ impl Scene {
                 let mut sum = 0.0;
                 for &i in &sampled {
                     if let Some(path) = self.map_path(i, map, kind) {
-                        let dense = DenseMap::read(&path)?;
+                        let cam = &self.frames[i].camera;
+                        let channels = if map == MapType::Depth { 1 } else { 3 };
+                        let dense =
+                            DenseMap::read_within(&path, MapLimits::for_image(cam.width, cam.height, channels))?;
                         sum += match map {
                             MapType::Depth => depth_coverage(&DepthMap(dense)),
                             MapType::Normal => normal_coverage(&NormalMap(dense)),
@@ -260,6 +297,30 @@ fn other_kind(kind: MapKind) -> MapKind {
         MapKind::Geometric => MapKind::Photometric,
         MapKind::Photometric => MapKind::Geometric,
     }
+}
+
+/// Whether an image name from the model stays inside the image folder: a relative path of plain
+/// components (no `..`, no root, no drive), as COLMAP writes them.
+fn confined_name(name: &str) -> std::result::Result<(), &'static str> {
+    use std::path::Component;
+    if name.is_empty() {
+        return Err("is empty");
+    }
+    if name.contains('\0') {
+        return Err("holds a NUL byte");
+    }
+    for c in Path::new(name).components() {
+        match c {
+            Component::Normal(_) | Component::CurDir => {}
+            Component::ParentDir => return Err("climbs out of the image folder with `..`"),
+            Component::RootDir | Component::Prefix(_) => return Err("is an absolute path"),
+        }
+    }
+    // `\` separates folders on Windows, where COLMAP's names may come from.
+    if name.split(['/', '\\']).any(|part| part == "..") {
+        return Err("climbs out of the image folder with `..`");
+    }
+    Ok(())
 }
 
 /// Output stem of an image name: extension of the last component dropped, `/` (and `\`) → `_`.

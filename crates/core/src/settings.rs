@@ -1,7 +1,6 @@
 //! `planeforge.toml` and command-line flags, resolved once into the struct the program runs on.
 //! Every key has a documented default; relative paths resolve against the project folder.
 use crate::error::{Error, Result};
-use crate::scene::{Scene, SceneOptions};
 use planeforge_colmap::MapKind;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -28,6 +27,24 @@ impl Default for WorkspaceSettings {
     }
 }
 
+impl WorkspaceSettings {
+    pub fn validate(&self) -> std::result::Result<(), InvalidKey> {
+        if let Err(msg) = parse_depth_kind(&self.depth) {
+            return Err(InvalidKey::new("workspace", "depth", msg));
+        }
+        if self.path.as_os_str().is_empty() {
+            return Err(InvalidKey::new("workspace", "path", "is empty"));
+        }
+        Ok(())
+    }
+}
+
+/// Accepted range of `[scale] factor` (metres per model unit): a reconstruction whose unit is
+/// under a micrometre or over a thousand kilometres is a mistake in the factor.
+pub const SCALE_FACTOR_RANGE: (f64, f64) = (1e-6, 1e6);
+/// Accepted range of `[scale] camera_height`, metres.
+pub const CAMERA_HEIGHT_RANGE: (f64, f64) = (0.05, 100.0);
+
 /// How model units become metres. Exactly one of the three may be set.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -38,6 +55,47 @@ pub struct ScaleSettings {
     pub camera_height: Option<f64>,
     /// COLMAP model or poses file with metric poses (similarity alignment).
     pub poses: Option<PathBuf>,
+}
+
+impl ScaleSettings {
+    pub fn validate(&self) -> std::result::Result<(), InvalidKey> {
+        let set: Vec<&'static str> = [
+            self.factor.map(|_| "factor"),
+            self.camera_height.map(|_| "camera_height"),
+            self.poses.as_ref().map(|_| "poses"),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if set.len() > 1 {
+            return Err(InvalidKey::new(
+                "scale",
+                set[1],
+                format!("[scale] sets {}: set at most one of factor, camera_height, poses", set.join(" and ")),
+            ));
+        }
+        for (key, value, (lo, hi), unit) in [
+            ("factor", self.factor, SCALE_FACTOR_RANGE, "metres per model unit"),
+            ("camera_height", self.camera_height, CAMERA_HEIGHT_RANGE, "metres"),
+        ] {
+            if let Some(v) = value {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(InvalidKey::new("scale", key, format!("must be a positive number, found {v}")));
+                }
+                if !(lo..=hi).contains(&v) {
+                    return Err(InvalidKey::new(
+                        "scale",
+                        key,
+                        format!("{v} {unit} is outside the accepted range [{lo}, {hi}]"),
+                    ));
+                }
+            }
+        }
+        if self.poses.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+            return Err(InvalidKey::new("scale", "poses", "is empty"));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -57,19 +115,18 @@ impl Settings {
     pub fn for_project(project_dir: &Path) -> Settings {
         Settings { project_dir: project_dir.to_path_buf(), ..Settings::default() }
     }
-    /// Reads `PROJECT/planeforge.toml`.
+    /// Reads `PROJECT/planeforge.toml`. Entry points open a project with
+    /// [`Project::open`](crate::project::Project::open) instead.
     pub fn load(project_dir: &Path) -> Result<Settings> {
         Settings::load_with(project_dir, &[])
     }
     /// Reads `PROJECT/planeforge.toml` with `table.key = value` overrides applied over the file
-    /// before it is checked (a command's flags; see `project::Overrides`).
+    /// before it is checked (a command's flags; see `project::Overrides`). Every error names the
+    /// file, and the table, key and line (or the override) it is about.
     pub fn load_with(project_dir: &Path, overrides: &[(String, toml::Value)]) -> Result<Settings> {
         let path = project_dir.join(CONFIG_FILE);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        if !overrides.is_empty() {
-            return Settings::load_overridden(project_dir, &path, &text, overrides);
-        }
-        let mut settings: Settings = toml::from_str(&text).map_err(|e| {
+        let syntax = |e: toml::de::Error| {
             let msg = e.message().trim_end().to_string();
             match e.span() {
                 Some(span) => {
@@ -78,60 +135,48 @@ impl Settings {
                 }
                 None => Error::format(&path, msg),
             }
-        })?;
-        settings.project_dir = project_dir.to_path_buf();
-        if let Err(problem) = settings.check() {
-            let at = line_of_key(&text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default();
-            return Err(Error::format(&path, format!("{at}{}", problem.msg)));
-        }
-        Ok(settings)
-    }
-    fn load_overridden(
-        project_dir: &Path,
-        path: &Path,
-        text: &str,
-        overrides: &[(String, toml::Value)],
-    ) -> Result<Settings> {
-        let mut table: toml::Table = toml::from_str(text).map_err(|e| {
-            let msg = e.message().trim_end().to_string();
-            match e.span() {
-                Some(span) => {
-                    let (line, col) = line_col(text, span.start);
-                    Error::format(path, format!("line {line} column {col}: {msg}"))
-                }
-                None => Error::format(path, msg),
+        };
+        let mut settings: Settings = if overrides.is_empty() {
+            toml::from_str(&text).map_err(syntax)?
+        } else {
+            let mut table: toml::Table = toml::from_str(&text).map_err(syntax)?;
+            for (key, value) in overrides {
+                let Some((section, name)) = key.split_once('.') else {
+                    return Err(Error::Invalid(format!("override {key:?}: expected TABLE.KEY (e.g. fit.max_depth_m)")));
+                };
+                let entry = table.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                let Some(t) = entry.as_table_mut() else {
+                    return Err(Error::Invalid(format!("override {key:?}: {section} is not a table")));
+                };
+                t.insert(name.to_string(), value.clone());
             }
-        })?;
-        for (key, value) in overrides {
-            let Some((section, name)) = key.split_once('.') else {
-                return Err(Error::Invalid(format!("override {key:?}: expected TABLE.KEY (e.g. fit.max_depth_m)")));
-            };
-            let entry = table.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            let Some(t) = entry.as_table_mut() else {
-                return Err(Error::Invalid(format!("override {key:?}: {section} is not a table")));
-            };
-            t.insert(name.to_string(), value.clone());
-        }
-        let mut settings: Settings = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
-            Error::Invalid(format!("{}: with overrides: {}", path.display(), e.message().trim_end()))
-        })?;
+            // A typo or a wrong type in an override is named by the override; one in the file
+            // by its line (the file alone is parsed again for its position).
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
+                if let Err(file_error) = toml::from_str::<Settings>(&text) {
+                    return syntax(file_error);
+                }
+                let keys: Vec<&str> = overrides.iter().map(|(k, _)| k.as_str()).collect();
+                Error::format(&path, format!("override {}: {}", keys.join(", "), e.message().trim_end()))
+            })?
+        };
         settings.project_dir = project_dir.to_path_buf();
-        if let Err(problem) = settings.check() {
-            let from_override = overrides.iter().any(|(k, _)| k == &format!("{}.{}", problem.table, problem.key));
-            let at = if from_override {
-                format!("override {}.{}: ", problem.table, problem.key)
+        if let Err(problem) = settings.validate() {
+            let name = format!("{}.{}", problem.table, problem.key);
+            let at = if overrides.iter().any(|(k, _)| *k == name) {
+                format!("override {name}: ")
             } else {
-                line_of_key(text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default()
+                line_of_key(&text, problem.table, problem.key).map(|l| format!("line {l}: ")).unwrap_or_default()
             };
-            return Err(Error::format(path, format!("{at}{}", problem.msg)));
+            return Err(Error::format(&path, format!("{at}{problem}")));
         }
         Ok(settings)
     }
     /// Writes `PROJECT/planeforge.toml` atomically, with a comment on every key.
     pub fn save(&self) -> Result<()> {
         let path = self.config_path();
-        if let Err(problem) = self.check() {
-            return Err(Error::format(&path, problem.msg));
+        if let Err(problem) = self.validate() {
+            return Err(Error::format(&path, problem.to_string()));
         }
         let text = self.to_toml().map_err(|msg| Error::format(&path, msg))?;
         crate::atomic::write_atomic(&path, text.as_bytes())
@@ -163,50 +208,12 @@ impl Settings {
     pub fn depth_kind(&self) -> Result<MapKind> {
         parse_depth_kind(&self.workspace.depth).map_err(|msg| Error::format(self.config_path(), msg))
     }
-    /// Opens the project's scene. The scale is `[scale] factor` when set; with `camera_height` or
-    /// `poses` it stays 1.0 here, because those need fitted planes or an alignment computed later.
-    pub fn open_scene(&self) -> Result<Scene> {
-        let options = SceneOptions {
-            model: self.model().map(str::to_string),
-            depth_kind: Some(self.depth_kind()?),
-            timestamps: self.timestamps_path(),
-            scale: self.scale.factor,
-        };
-        Scene::open(&self.workspace_path(), &options)
-    }
-
-    fn check(&self) -> std::result::Result<(), Problem> {
-        if let Err(msg) = parse_depth_kind(&self.workspace.depth) {
-            return Err(Problem { table: "workspace", key: "depth", msg });
-        }
-        if self.workspace.path.as_os_str().is_empty() {
-            return Err(Problem { table: "workspace", key: "path", msg: "workspace.path is empty".into() });
-        }
-        let s = &self.scale;
-        let set: Vec<&'static str> =
-            [s.factor.map(|_| "factor"), s.camera_height.map(|_| "camera_height"), s.poses.as_ref().map(|_| "poses")]
-                .into_iter()
-                .flatten()
-                .collect();
-        if set.len() > 1 {
-            return Err(Problem {
-                table: "scale",
-                key: set[1],
-                msg: format!("[scale] sets {}: set at most one of factor, camera_height, poses", set.join(" and ")),
-            });
-        }
-        for (key, value) in [("factor", s.factor), ("camera_height", s.camera_height)] {
-            if let Some(v) = value {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(Problem {
-                        table: "scale",
-                        key,
-                        msg: format!("scale.{key} must be a positive number, found {v}"),
-                    });
-                }
-            }
-        }
-        Ok(())
+    /// Checks every section (see each section's `validate`).
+    pub fn validate(&self) -> std::result::Result<(), InvalidKey> {
+        self.workspace.validate()?;
+        self.scale.validate()?;
+        self.fit.validate()?;
+        self.propagate.validate()
     }
 
     /// The commented file. Written by hand rather than by serde so every key carries its meaning
@@ -311,10 +318,32 @@ pub fn parse_depth_kind(s: &str) -> std::result::Result<MapKind, String> {
     }
 }
 
-struct Problem {
-    table: &'static str,
-    key: &'static str,
-    msg: String,
+/// A settings value that is out of range: which table and key, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InvalidKey {
+    pub table: &'static str,
+    pub key: &'static str,
+    pub msg: String,
+}
+
+impl InvalidKey {
+    pub fn new(table: &'static str, key: &'static str, msg: impl Into<String>) -> InvalidKey {
+        InvalidKey { table, key, msg: msg.into() }
+    }
+}
+
+impl std::fmt::Display for InvalidKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "[{}] {}: {}", self.table, self.key, self.msg)
+    }
+}
+
+impl std::error::Error for InvalidKey {}
+
+impl From<InvalidKey> for Error {
+    fn from(e: InvalidKey) -> Error {
+        Error::Invalid(e.to_string())
+    }
 }
 
 fn opt_line(out: &mut String, key: &str, value: Option<String>, example: &str) {
@@ -375,9 +404,17 @@ fn inline(v: &toml::Value) -> String {
     }
 }
 
-/// Meanings of the keys of sections whose structs live elsewhere (`fit`, `propagate`).
-fn key_doc(table: &str, key: &str) -> Option<&'static str> {
+/// The meaning of every key of `planeforge.toml`, one line each (written above the key by `save`;
+/// a test requires one for every serialised key).
+pub fn key_doc(table: &str, key: &str) -> Option<&'static str> {
     Some(match (table, key) {
+        ("workspace", "path") => "COLMAP workspace, relative to the project folder.",
+        ("workspace", "model") => "Sparse sub-model to use (sparse/<model>); unset = the one with most images.",
+        ("workspace", "depth") => "Dense maps to prefer: \"geometric\" or \"photometric\".",
+        ("workspace", "timestamps") => "File giving the frame order by time; unset = natural sort of image names.",
+        ("scale", "factor") => "Metres per model unit.",
+        ("scale", "camera_height") => "Height of the camera above the road in metres.",
+        ("scale", "poses") => "COLMAP model folder with metric poses of the same images.",
         ("fit", "max_depth_m") => "Pixels farther than this (metres) are removed from a plane.",
         ("fit", "min_kept_fraction") => "A plane keeping less than this fraction of its labelled area is dropped.",
         ("fit", "threshold_rel") => {
@@ -405,6 +442,13 @@ fn key_doc(table: &str, key: &str) -> Option<&'static str> {
             "Noise of a map normal, degrees (weight of normals against depths in refits)."
         }
         ("propagate", "normals_from_depth") => "Estimate normals from depth when the workspace has no normal maps.",
+        ("propagate", "min_inlier_ratio") => {
+            "A key-frame region is one plane only when at least this fraction of its pixels with depth lie on it ..."
+        }
+        ("propagate", "min_support") => "... and those pixels are at least this fraction of its labelled pixels.",
+        ("propagate", "consensus_max_deg") => {
+            "Key-frame fits of one plane id differing from the best-supported one by more than this (degrees) do not set it."
+        }
         ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
         ("propagate", "fatten_px") => {
             "Depth maps bleed an occluder's depth this many pixels over the background; that band goes back to the plane behind."
@@ -537,6 +581,94 @@ mod tests {
         s.scale.factor = Some(1.0);
         s.scale.poses = Some("p".into());
         assert!(s.save().is_err());
+    }
+
+    #[test]
+    fn every_serialised_key_has_a_doc() {
+        // Every optional key set, so that it is serialised too.
+        let mut s = Settings::for_project(Path::new("/p"));
+        s.workspace.model = Some("0".into());
+        s.workspace.timestamps = Some("t.json".into());
+        s.scale = ScaleSettings { factor: Some(1.0), camera_height: Some(1.6), poses: Some("gt".into()) };
+        let table = toml::Table::try_from(&s).unwrap();
+        let mut keys = 0;
+        for (section, value) in &table {
+            let t = value.as_table().unwrap_or_else(|| panic!("[{section}] is not a table"));
+            for key in t.keys() {
+                let doc = key_doc(section, key).unwrap_or_else(|| panic!("{section}.{key} has no documentation"));
+                assert!(doc.len() > 10, "{section}.{key}: {doc:?}");
+                keys += 1;
+            }
+        }
+        assert!(keys > 40, "{keys} keys");
+        // And the written file carries a comment above each key of [fit] and [propagate].
+        let dir = project();
+        Settings::for_project(dir.path()).save().unwrap();
+        let text = std::fs::read_to_string(dir.path().join(CONFIG_FILE)).unwrap();
+        for key in toml::Table::try_from(crate::fit::FitSettings::default()).unwrap().keys() {
+            let doc = key_doc("fit", key).unwrap();
+            assert!(text.contains(doc), "fit.{key}: {doc:?} missing from\n{text}");
+        }
+    }
+
+    /// Each bad value is refused, naming the table, the key and its line.
+    #[test]
+    fn invalid_values_name_table_key_and_line() {
+        let dir = project();
+        let cases: &[(&str, &str, &str)] = &[
+            ("fit", "max_depth_m", "nan"),
+            ("fit", "max_depth_m", "-5"),
+            ("fit", "max_depth_m", "inf"),
+            ("fit", "ransac_iterations", "0"),
+            ("fit", "normal_cos_min", "2"),
+            ("fit", "min_kept_fraction", "1.5"),
+            ("fit", "threshold_rel", "-0.01"),
+            ("fit", "pixel_offset", "nan"),
+            ("fit", "min_points", "1"),
+            ("propagate", "depth_rel", "nan"),
+            ("propagate", "depth_abs_m", "-1"),
+            ("propagate", "normal_max_deg", "0"),
+            ("propagate", "normal_sigma_deg", "400"),
+            ("propagate", "near_m", "0"),
+            ("propagate", "min_support", "2"),
+            ("propagate", "review_min_coverage", "-0.5"),
+            ("propagate", "refine_stride", "0"),
+            ("propagate", "grow_m", "nan"),
+            ("propagate", "fatten_px", "1000"),
+            ("scale", "factor", "1e-300"),
+            ("scale", "factor", "nan"),
+            ("scale", "factor", "-2"),
+            ("scale", "camera_height", "-1.6"),
+            ("scale", "camera_height", "1e9"),
+        ];
+        for (table, key, value) in cases {
+            let text = format!("# a comment\n\n[{table}]\n# another\n{key} = {value}\n");
+            std::fs::write(dir.path().join(CONFIG_FILE), &text).unwrap();
+            let e = Settings::load(dir.path()).map(|_| ()).unwrap_err().to_string();
+            assert!(
+                e.contains(CONFIG_FILE) && e.contains("line 5") && e.contains(&format!("[{table}] {key}")),
+                "{table}.{key} = {value}: {e}"
+            );
+            // The same value given as an override is named as the override.
+            std::fs::write(dir.path().join(CONFIG_FILE), "").unwrap();
+            let (k, v) = crate::project::parse_assignment(&format!("{table}.{key}={value}")).unwrap();
+            let e = Settings::load_with(dir.path(), &[(k, v)]).map(|_| ()).unwrap_err().to_string();
+            assert!(e.contains(&format!("override {table}.{key}")), "--set {table}.{key}={value}: {e}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_in_every_section() {
+        let dir = project();
+        for table in ["workspace", "scale", "fit", "propagate"] {
+            std::fs::write(dir.path().join(CONFIG_FILE), format!("[{table}]\n\nmax_dpeth_m = 40\n")).unwrap();
+            let e = Settings::load(dir.path()).map(|_| ()).unwrap_err().to_string();
+            assert!(e.contains("line 3") && e.contains("max_dpeth_m"), "[{table}]: {e}");
+        }
+        std::fs::write(dir.path().join(CONFIG_FILE), "").unwrap();
+        let (k, v) = crate::project::parse_assignment("fit.max_dpeth_m=40").unwrap();
+        let e = Settings::load_with(dir.path(), &[(k, v)]).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("override fit.max_dpeth_m") && e.contains("max_dpeth_m"), "{e}");
     }
 
     #[test]

@@ -5,7 +5,9 @@ use image::DynamicImage;
 use nalgebra::{Point3, Vector2};
 use planeforge_core::colmap::{DepthMap, Reconstruction};
 use planeforge_core::export::{self, split::SplitRule, ExportOptions, Format, NoProgress};
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::records::{FramePlanes, GtPlanes, LabelRecord, Quality};
+use planeforge_core::sink::{FrameOutcome, FrameResult, RunOutcome, Sink};
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
 use planeforge_core::Plane;
 use std::collections::BTreeMap;
@@ -14,14 +16,15 @@ use std::path::Path;
 const SW: usize = 320;
 const SH: usize = 180;
 
-/// Writes out/segmentation and out/planes from gt/ (test-only stand-in for propagation).
+/// Writes out/ from gt/ through the project's `OutDir`, as one run of every frame (test-only
+/// stand-in for propagation).
 fn gt_to_out(street: &Path) {
     let gt: GtPlanes = planeforge_core::atomic::read_json(&street.join("gt/planes.json")).unwrap();
     let by_id: BTreeMap<u32, _> = gt.planes.iter().map(|p| (p.id, p)).collect();
     let truth = Reconstruction::read(&street.join("gt/sparse/0")).unwrap();
-    let out = street.join("out");
-    std::fs::create_dir_all(out.join("segmentation")).unwrap();
-    std::fs::create_dir_all(out.join("planes")).unwrap();
+    let project = Project::open(street, &Overrides::none()).unwrap();
+    let run = project.run_writer().unwrap();
+    let mut frames = Vec::new();
     for img in truth.images.values() {
         let stem = planeforge_core::scene::stem_of(&img.name);
         let seg = image::open(street.join("gt/segmentation").join(format!("{stem}.png"))).unwrap().to_luma16();
@@ -45,7 +48,6 @@ fn gt_to_out(street: &Path) {
                 .collect(),
         )
         .unwrap();
-        labels.save(out.join("segmentation").join(format!("{stem}.png"))).unwrap();
         let pose = img.cam_from_world;
         let records = ids
             .iter()
@@ -77,8 +79,12 @@ fn gt_to_out(street: &Path) {
             labels: records,
             quality: Quality::default(),
         };
-        planeforge_core::atomic::write_json(&out.join("planes").join(format!("{stem}.json")), &fp).unwrap();
+        let index = project.scene.find(&stem).expect("frame of the scene");
+        run.accept(&FrameResult { frame_index: index, stem: stem.clone(), labels, planes: fp }).unwrap();
+        frames.push((index, stem, FrameOutcome::Written));
     }
+    frames.sort_by_key(|f| f.0);
+    run.finish(&RunOutcome { frames, partial: false }).unwrap();
 }
 
 #[test]
@@ -189,25 +195,16 @@ fn synthetic_street_exports_true_depth_labels_and_intrinsics() {
 #[ignore]
 fn look_at_a_propagated_street() {
     use planeforge_core::export::{mesh, preview, render};
-    use planeforge_core::propagate::{self, load_key_labels, FrameSource, SceneSource};
-    use planeforge_core::scale::{self, Metric};
-    use planeforge_core::settings::Settings;
     let Ok(look) = std::env::var("PLANEFORGE_LOOK") else { return };
     let look = std::path::PathBuf::from(look);
     let street = look.join("street");
     let config = SynthConfig { frames: 30, width: 640, height: 360, shadows: false, ..SynthConfig::default() };
     synth::generate(&config, &street, &mut |_| {}).unwrap();
-    let settings = Settings::load(&street).unwrap();
-    let scene = settings.open_scene().unwrap();
-    let (keys, _) = load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, Metric::identity()).frames());
-    let (metric, _) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit).unwrap();
-    let source = SceneSource::new(&scene, metric);
-    let sink = planeforge_core::out::OutWriter::new(&settings.out_dir()).unwrap();
-    propagate::propagate(&source, &keys, &settings.fit, &settings.propagate, None, &sink, &|_| {}).unwrap();
+    Project::open(&street, &Overrides::none()).unwrap().propagate(None, &|_| {}).unwrap();
     let o = preview::PreviewOptions { panel_width: 320, overwrite: true, ..Default::default() };
     let r = preview::preview(&street, &look.join("preview"), &o, &NoProgress).unwrap();
     println!("preview: {r:?}");
-    let p = export::project::Propagated::open(&street, true).unwrap();
+    let p = export::project::Propagated::open(&street, &Overrides::none(), true).unwrap();
     let (m, report) = mesh::build(&p, &mesh::MeshOptions::default(), &NoProgress).unwrap();
     std::fs::write(look.join("planes.ply"), m.to_ply("look")).unwrap();
     for pl in &report.planes {

@@ -1,11 +1,10 @@
 use planeforge_core::colmap::Reconstruction;
-use planeforge_core::propagate::{load_key_labels, FrameSource, PropagateSettings, SceneSource};
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::propagate::{plane_map, rays::RayCache};
+use planeforge_core::propagate::{FrameSource, PropagateSettings, SceneSource};
 use planeforge_core::records::GtPlanes;
-use planeforge_core::scene::{Scene, SceneOptions};
-use planeforge_core::settings::Settings;
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
-use planeforge_core::{scale, Plane};
+use planeforge_core::Plane;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -32,30 +31,18 @@ fn street_dir() -> PathBuf {
 }
 
 /// A project's settings, scene and key frames, with the metric scale resolved.
-struct Project {
-    dir: PathBuf,
-    settings: Settings,
-    scene: Scene,
-    keys: Vec<planeforge_core::propagate::KeyFrameLabels>,
-    metric: scale::Metric,
-}
-
 fn open(dir: &Path) -> Project {
-    let settings = Settings::load(dir).unwrap();
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).unwrap();
-    let (keys, _) =
-        load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, scale::Metric::identity()).frames());
-    let (metric, notes) = scale::resolve(&scene, &settings.scale, dir, &keys, &settings.fit).unwrap();
-    eprintln!("metric {metric:?} {notes:?}");
-    Project { dir: dir.to_path_buf(), settings, scene, keys, metric }
+    let p = Project::open(dir, &Overrides::none()).unwrap();
+    eprintln!("metric {:?} {:?}", p.metric().unwrap(), p.scale_notes);
+    p
 }
 
 #[test]
 #[ignore]
 fn debug_fits() {
     let p = open(&street_dir());
-    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
-    let source = SceneSource::new(scene, p.metric.clone());
+    let (dir, settings, scene, keys) = (p.dir(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric().unwrap().clone());
     let gt: GtPlanes = planeforge_core::atomic::read_json(&dir.join("gt/planes.json")).unwrap();
     let gtp: HashMap<u32, (String, Plane)> = gt
         .planes
@@ -109,8 +96,8 @@ fn colour(id: u32) -> [u8; 3] {
 #[ignore]
 fn debug_frames() {
     let p = open(&street_dir());
-    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
-    let source = SceneSource::new(scene, p.metric.clone());
+    let (dir, settings, scene, keys) = (p.dir(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric().unwrap().clone());
     let mut ps = PropagateSettings::default();
     if let Ok(m) = std::env::var("METHOD") {
         ps.method = m.parse().unwrap();
@@ -263,8 +250,8 @@ fn debug_frames() {
 fn debug_one_plane() {
     use planeforge_core::labels::raster::{labelled_planes, rasterise};
     let p = open(&street_dir());
-    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
-    let source = SceneSource::new(scene, p.metric.clone());
+    let (dir, settings, scene, keys) = (p.dir(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric().unwrap().clone());
     let id: u32 = std::env::var("PID").unwrap_or("3333".into()).parse().unwrap();
     let ki: usize = std::env::var("KEY").unwrap_or("0".into()).parse().unwrap();
     let key = &keys[ki];
@@ -321,8 +308,8 @@ fn debug_one_plane() {
 #[ignore]
 fn debug_dice() {
     let p = open(&street_dir());
-    let (dir, settings, scene, keys) = (p.dir.as_path(), &p.settings, &p.scene, &p.keys);
-    let source = SceneSource::new(scene, p.metric.clone());
+    let (dir, settings, scene, keys) = (p.dir(), &p.settings, &p.scene, &p.keys);
+    let source = SceneSource::new(scene, p.metric().unwrap().clone());
     let mut ps = settings.propagate.clone();
     if let Ok(m) = std::env::var("METHOD") {
         ps.method = m.parse().unwrap();

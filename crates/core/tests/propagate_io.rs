@@ -2,11 +2,9 @@
 //! identical bytes for identical inputs, and bad input (broken label files, polygons outside the
 //! image or without depth, frames without maps) reported per frame while the rest is processed.
 use planeforge_core::labels::{LabelFile, Shape};
-use planeforge_core::out::{read_frame, OutWriter};
-use planeforge_core::propagate::{self, load_key_labels, FrameSource, PropagateSettings, SceneSource};
-use planeforge_core::scale::{self, Metric};
-use planeforge_core::scene::{Scene, SceneOptions};
-use planeforge_core::settings::Settings;
+use planeforge_core::out::read_frame;
+use planeforge_core::project::{FrameState, Overrides, Project};
+use planeforge_core::propagate::{self, PropagateSettings};
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
 use std::path::Path;
 
@@ -26,13 +24,11 @@ fn street(dir: &Path) {
 
 /// Runs propagation on a project into `out`, returning the report.
 fn run(dir: &Path, out: &Path, settings: &PropagateSettings) -> propagate::Report {
-    let s = Settings::load(dir).expect("settings");
-    let scene = Scene::open(&s.workspace_path(), &SceneOptions::default()).expect("scene");
-    let (keys, mut notes) = load_key_labels(&s.labels_dir(), SceneSource::new(&scene, Metric::identity()).frames());
-    let (metric, _) = scale::resolve(&scene, &s.scale, dir, &keys, &s.fit).expect("scale");
-    let source = SceneSource::new(&scene, metric);
-    let sink = OutWriter::new(out).expect("out");
-    let mut report = propagate::propagate(&source, &keys, &s.fit, settings, None, &sink, &|_| {}).expect("run");
+    let mut overrides = Overrides::none();
+    overrides.section("propagate", settings).expect("settings").out_dir(out);
+    let project = Project::open(dir, &overrides).expect("project");
+    let mut notes = project.label_notes.clone();
+    let mut report = project.propagate(None, &|_| {}).expect("run");
     notes.append(&mut report.messages);
     report.messages = notes;
     report
@@ -86,6 +82,12 @@ fn writes_consistent_out_files_and_reports_bad_input() {
     assert_eq!(report.frames_scheduled, 12);
     assert_eq!(report.frames_written, 11);
     assert!(!out.join("segmentation/000003.png").exists());
+    // The run record says which frames were written and why one was not.
+    let record = planeforge_core::project::OutDir::new(&out).record().unwrap().expect("run record");
+    assert_eq!(record.written().len(), 11);
+    let skipped = &record.frames["000003"];
+    assert_eq!(skipped.state, FrameState::Skipped);
+    assert!(skipped.reason.as_deref().is_some_and(|r| r.contains("no depth map")), "{skipped:?}");
 
     for i in (0..12).filter(|&i| i != 3) {
         let stem = format!("{i:06}");

@@ -22,15 +22,12 @@
 //! those labels. At 640×360 the key frames' own polygons reach about 0.96, closer to the full-size
 //! street.
 use planeforge_core::colmap::Reconstruction;
-use planeforge_core::propagate::{
-    self, load_key_labels, FrameSource, KeyFrameLabels, Method, PropagateSettings, SceneSource,
-};
+use planeforge_core::project::{Overrides, Project, ScaleState};
+use planeforge_core::propagate::{self, FrameSource, KeyFrameLabels, Method, PropagateSettings, SceneSource};
 use planeforge_core::records::GtPlanes;
-use planeforge_core::scene::{Scene, SceneOptions};
-use planeforge_core::settings::Settings;
 use planeforge_core::sink::{FrameResult, Sink};
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
-use planeforge_core::{scale, Plane};
+use planeforge_core::Plane;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 use std::sync::Mutex;
@@ -58,22 +55,18 @@ fn make_street(dir: &Path, frames: usize, width: usize, height: usize, seed: u64
     synth::generate(&config, dir, &mut |_| {}).expect("synthetic street");
 }
 
-struct Project {
-    settings: Settings,
-    scene: Scene,
-}
-
 fn open(dir: &Path) -> Project {
-    let settings = Settings::load(dir).expect("settings");
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default()).expect("scene");
-    Project { settings, scene }
+    Project::open(dir, &Overrides::none()).expect("project")
 }
 
 /// Frame results, and the plane ids the key-frame fits kept (the fit drops planes mostly beyond
 /// `max_depth_m`, by the 60 % rule).
 fn run(p: &Project, keys: &[KeyFrameLabels], settings: &PropagateSettings) -> (Vec<FrameResult>, BTreeSet<u32>) {
-    let (metric, _) =
-        scale::resolve(&p.scene, &p.settings.scale, &p.settings.project_dir, keys, &p.settings.fit).expect("scale");
+    // The scale for these key frames (a subset of the project's in the reach test).
+    let metric = match p.resolve_scale(keys).0 {
+        ScaleState::Resolved(m) => m,
+        ScaleState::Unresolved(why) => panic!("scale: {why}"),
+    };
     let source = SceneSource::new(&p.scene, metric);
     let sink = Collect(Mutex::new(Vec::new()));
     let report =
@@ -244,8 +237,7 @@ fn reach_keys(keys: &[KeyFrameLabels]) -> Vec<KeyFrameLabels> {
 
 fn measure(dir: &Path, min_area: usize) -> Vec<(Method, Stats, Stats)> {
     let p = open(dir);
-    let src = SceneSource::new(&p.scene, scale::Metric::identity());
-    let (keys, msgs) = load_key_labels(&p.settings.labels_dir(), src.frames());
+    let (keys, msgs) = (p.keys.clone(), p.label_notes.clone());
     assert!(msgs.is_empty(), "{msgs:?}");
     let mut out = Vec::new();
     for method in [Method::Claim, Method::Classic] {

@@ -26,7 +26,7 @@ fn pandaset_gt_frames_in_sequence_with_lidar_depth() {
         assert_eq!(f.stem, format!("{}", 50 + i));
         assert_eq!(f.camera.model, CameraModel::Pinhole);
         assert_eq!((f.camera.width, f.camera.height), (960, 540));
-        assert!(scene.image_path(i).is_file());
+        assert!(scene.image_path(i).unwrap().is_file());
     }
     assert_eq!(scene.find("65"), Some(15));
     assert_eq!(scene.find("65.jpg"), Some(15));
@@ -127,6 +127,50 @@ fn clashing_stems_are_refused() {
     write_workspace(dir.path(), &["a/1.jpg", "a_1.png"]);
     let err = Scene::open(dir.path(), &SceneOptions::default()).err().unwrap().to_string();
     assert!(err.contains("a_1") && err.contains("stem"), "{err}");
+}
+
+#[test]
+fn image_names_that_leave_the_image_folder_are_refused() {
+    for name in ["../../../../etc/passwd", "a/../../x.png", "/etc/passwd", "..\\..\\x.png"] {
+        let dir = tempfile::tempdir().unwrap();
+        write_workspace(dir.path(), &["1.jpg", name]);
+        let err = Scene::open(dir.path(), &SceneOptions::default()).err().map(|e| e.to_string());
+        let err = err.unwrap_or_else(|| panic!("{name:?} was accepted"));
+        assert!(err.contains(&format!("{name:?}")) && err.contains("refusing the model"), "{name:?}: {err}");
+    }
+    // A link inside images/ that points outside is refused when the image is asked for.
+    let dir = tempfile::tempdir().unwrap();
+    write_workspace(dir.path(), &["1.jpg", "2.jpg"]);
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    std::fs::write(dir.path().join("images/1.jpg"), b"jpeg").unwrap();
+    std::fs::write(dir.path().join("secret.txt"), b"secret").unwrap();
+    std::os::unix::fs::symlink(dir.path().join("secret.txt"), dir.path().join("images/2.jpg")).unwrap();
+    let scene = Scene::open(dir.path(), &SceneOptions::default()).unwrap();
+    assert!(scene.image_path(0).unwrap().is_file());
+    let err = scene.image_path(1).unwrap_err().to_string();
+    assert!(err.contains("outside the workspace's image folder"), "{err}");
+}
+
+#[test]
+fn dense_maps_larger_than_their_image_are_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    write_workspace(dir.path(), &["1.jpg"]);
+    let maps = dir.path().join("stereo/depth_maps");
+    std::fs::create_dir_all(&maps).unwrap();
+    // A header claiming 100000×100000 over a (sparse) body of the matching size: the file size
+    // agrees, the 8×6 camera does not.
+    let path = maps.join("1.jpg.geometric.bin");
+    let header = b"100000&100000&1&";
+    std::fs::write(&path, header).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(header.len() as u64 + 4 * 100_000 * 100_000)
+        .unwrap();
+    let scene = Scene::open(dir.path(), &SceneOptions::default()).unwrap();
+    let err = scene.depth(0).unwrap_err().to_string();
+    assert!(err.contains("100000×100000") && err.contains("8×6"), "{err}");
 }
 
 #[test]

@@ -25,7 +25,7 @@ fn main() -> anyhow::Result<()> {
         ..SynthConfig::default()
     };
     synth::generate(&config, dir.path(), &mut |_| {})?;
-    let mut project = planeforge_web::Project::open(dir.path())?;
+    let mut project = planeforge_web::Project::open(dir.path(), &planeforge_core::project::Overrides::none())?;
     project.settings.propagate.ahead = 10;
     project.settings.propagate.behind = 0;
     let project = std::sync::Arc::new(project);
@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
     // First click on a frame whose maps nobody has read yet (a fresh server each run).
     let mut cold = Vec::new();
     for _ in 0..5 {
-        let fresh = planeforge_web::Project::open(dir.path())?;
+        let fresh = planeforge_web::Project::open(dir.path(), &planeforge_core::project::Overrides::none())?;
         let t = Instant::now();
         let a = fresh.fit_seed(0, seed.0, seed.1)?;
         cold.push(t.elapsed().as_secs_f64() * 1e3);
@@ -80,7 +80,7 @@ fn main() -> anyhow::Result<()> {
     // Where a click's time goes: reading the maps, halving them, growing the plane, its fit
     // statistics, the outline; and the same growth in the full maps, for comparison.
     {
-        let fresh = planeforge_web::Project::open(dir.path())?;
+        let fresh = planeforge_web::Project::open(dir.path(), &planeforge_core::project::Overrides::none())?;
         let t = Instant::now();
         let full = fresh.maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
         let load_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -133,6 +133,7 @@ fn main() -> anyhow::Result<()> {
     listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
     let p2 = project.clone();
+    let token = project.token().to_string();
     std::thread::spawn(move || {
         let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");
         rt.block_on(async move {
@@ -147,7 +148,8 @@ fn main() -> anyhow::Result<()> {
         let mut s = std::net::TcpStream::connect(addr)?;
         write!(
             s,
-            "POST /api/frames/000000/fit HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Length: {}\r\n\r\n{body}",
+            "POST /api/frames/000000/fit HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\
+             Content-Type: application/json\r\nX-Planeforge-Token: {token}\r\nContent-Length: {}\r\n\r\n{body}",
             body.len()
         )?;
         let mut out = Vec::new();

@@ -1,5 +1,7 @@
-//! Routes. Frames are addressed by stem and looked up in the scene; anything else is 404.
+//! Routes. Frames are addressed by stem and looked up in the scene; anything else is 404. Every
+//! request first passes the [`Guard`](crate::guard::Guard) (Host, Origin, Content-Type, token).
 use crate::assets::{content_type, Ui};
+use crate::guard::Guard;
 use crate::project::{FitAnswer, Project, PutError, REVIEW_STATES};
 use crate::render;
 use axum::body::{Body, Bytes};
@@ -14,7 +16,7 @@ use std::sync::Arc;
 
 type Shared = Arc<Project>;
 
-pub fn router(project: Shared) -> Router {
+pub fn router(project: Shared, guard: Guard) -> Router {
     Router::new()
         .route("/", get(index))
         .route("/ui/{file}", get(ui_file))
@@ -34,6 +36,7 @@ pub fn router(project: Shared) -> Router {
         .route("/api/frames/{stem}/review", put(set_review))
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(crate::MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::guard::layer))
         .with_state(project)
 }
 
@@ -66,8 +69,23 @@ fn embedded(name: &str) -> Response {
     }
 }
 
-async fn index() -> Response {
-    embedded("index.html")
+/// The UI page with the server's token in `<meta name="planeforge-token">` (only pages of this
+/// server can read it: other origins cannot read the response, other Hosts are refused).
+async fn index(State(p): State<Shared>) -> Response {
+    let Some(file) = Ui::get("index.html") else { return error(StatusCode::NOT_FOUND, "not found") };
+    let page = String::from_utf8_lossy(&file.data).replace(
+        r#"<meta name="planeforge-token" content="">"#,
+        &format!(r#"<meta name="planeforge-token" content="{}">"#, p.token()),
+    );
+    (
+        [
+            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+            (header::CACHE_CONTROL, "no-store"),
+            (header::X_FRAME_OPTIONS, "DENY"),
+        ],
+        page,
+    )
+        .into_response()
 }
 
 async fn ui_file(Path(file): Path<String>) -> Response {
@@ -75,13 +93,23 @@ async fn ui_file(Path(file): Path<String>) -> Response {
 }
 
 async fn project_info(State(p): State<Shared>) -> Response {
+    let keys = p.keys();
+    let (mpu, scale_source, unresolved) = match &keys.scale {
+        planeforge_core::project::ScaleState::Resolved(m) => (Some(m.metres_per_unit), Some(m.source.clone()), None),
+        planeforge_core::project::ScaleState::Unresolved(why) => (None, None, Some(why.clone())),
+    };
+    let review_error = p.read_review().err().map(|e| format!("{e:#}"));
     Json(json!({
-        "project": p.settings.project_dir.file_name().map(|n| n.to_string_lossy().into_owned()),
-        "frames": p.scene.frames.len(),
+        "project": p.settings().project_dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+        "frames": p.scene().frames.len(),
         "key_spacing": p.key_spacing(),
-        "ahead": p.settings.propagate.ahead,
-        "behind": p.settings.propagate.behind,
-        "metres_per_unit": p.metric.metres_per_unit,
+        "ahead": p.settings().propagate.ahead,
+        "behind": p.settings().propagate.behind,
+        "metres_per_unit": mpu,
+        "scale_source": scale_source,
+        "scale_unresolved": unresolved,
+        "review_error": review_error,
+        "label_notes": keys.notes.iter().map(|m| m.to_string()).collect::<Vec<_>>(),
     }))
     .into_response()
 }
@@ -105,7 +133,10 @@ async fn image(State(p): State<Shared>, Path(stem): Path<String>) -> Response {
         Ok(i) => i,
         Err(r) => return r,
     };
-    let path = p.image_path(i);
+    let path = match p.image_path(i) {
+        Ok(path) => path,
+        Err(e) => return error(StatusCode::FORBIDDEN, format!("{e:#}")),
+    };
     match tokio::fs::read(&path).await {
         Ok(bytes) => {
             let ct = match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
@@ -169,6 +200,7 @@ async fn put_labels(State(p): State<Shared>, Path(stem): Path<String>, headers: 
         )
             .into_response(),
         Err(PutError::Bad(m)) => error(StatusCode::BAD_REQUEST, m),
+        Err(PutError::TooLarge(m)) => error(StatusCode::UNPROCESSABLE_ENTITY, m),
         Err(PutError::Io(e)) => internal(e),
     }
 }
@@ -211,6 +243,9 @@ async fn fit(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes) -> 
         Ok(r) => r,
         Err(r) => return r,
     };
+    if let Err(m) = crate::project::check_polygon_limits(&req.regions, &req.holes) {
+        return error(StatusCode::UNPROCESSABLE_ENTITY, m);
+    }
     let res = blocking(move || -> anyhow::Result<Result<FitAnswer, String>> {
         if let Some([x, y]) = req.seed {
             Ok(p.fit_seed(i, x, y)?.ok_or_else(|| "no plane grows from this pixel".to_string()))
@@ -282,7 +317,7 @@ async fn overlay(State(p): State<Shared>, Path(stem): Path<String>) -> Response 
         Err(r) => return r,
     };
     let res = blocking(move || -> Option<anyhow::Result<Vec<u8>>> {
-        let img = image::open(p.segmentation_path(i)).ok()?.to_luma8();
+        let img = image::open(p.segmentation_path(i)?).ok()?.to_luma8();
         let mut ids = vec![0u32];
         if let Some(q) = p.quality(i) {
             let mut by_label = vec![0u32; 256];
@@ -381,9 +416,12 @@ async fn set_review(State(p): State<Shared>, Path(stem): Path<String>, body: Byt
             return error(StatusCode::BAD_REQUEST, format!("state {s:?}: expected one of {REVIEW_STATES:?} or null"));
         }
     }
+    if let Err(e) = p.read_review() {
+        return error(StatusCode::CONFLICT, format!("{e:#}"));
+    }
     match blocking(move || p.set_review(i, req.state.as_deref())).await {
         Ok(Ok(())) => Json(json!({ "ok": true })).into_response(),
-        Ok(Err(e)) => internal(e),
+        Ok(Err(e)) => internal(format!("{e:#}")),
         Err(r) => r,
     }
 }

@@ -3,6 +3,7 @@
 mod common;
 use common::{get, request, serve, street};
 use planeforge_core::labels::{LabelFile, Shape};
+use planeforge_core::project::Overrides;
 use planeforge_core::records::GtPlanes;
 
 fn label_with(poly: Vec<[f64; 2]>, class: &str) -> LabelFile {
@@ -246,10 +247,10 @@ fn click_to_fit_in_halved_maps_keeps_the_plane_and_image_coordinates() {
     let plane = gt.planes.iter().find(|p| p.id + 1 == id).expect("gt plane");
     let true_pixels = seg.pixels().filter(|p| p.0[0] as u32 == id).count() as f64;
 
-    let project = planeforge_web::Project::open(dir.path()).unwrap();
+    let project = planeforge_web::Project::open(dir.path(), &Overrides::none()).unwrap();
     let full = project.fit_seed(1, x as f64 + 0.5, y as f64 + 0.5).unwrap().expect("plane in the full maps");
     // Proposals in maps halved once (96×64 for the 192×128 street), as 1280×720 frames are by default.
-    let mut project = planeforge_web::Project::open(dir.path()).unwrap();
+    let mut project = planeforge_web::Project::open(dir.path(), &Overrides::none()).unwrap();
     project.proposal_max_pixels = common::WIDTH * common::HEIGHT / 4;
     let maps = project.proposal_maps(1).unwrap().expect("maps");
     assert_eq!((maps.width(), maps.height()), (common::WIDTH / 2, common::HEIGHT / 2));

@@ -64,11 +64,12 @@ fn serve_until_stdin_closes(project: &Path) {
         while matches!(std::io::stdin().read(&mut sink), Ok(n) if n > 0) {}
         std::process::exit(0);
     });
-    let p = planeforge_web::open(project).expect("open project");
+    let p = planeforge_web::open(project, &planeforge_core::project::Overrides::none()).expect("open project");
+    let token = p.token().to_string();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
-        println!("PORT {}", listener.local_addr().expect("addr").port());
+        println!("PORT {} {token}", listener.local_addr().expect("addr").port());
         std::io::stdout().flush().expect("stdout");
         planeforge_web::serve(p, listener, std::future::pending()).await.expect("serve");
     });
@@ -78,6 +79,7 @@ fn serve_until_stdin_closes(project: &Path) {
 struct Server {
     child: Child,
     addr: SocketAddr,
+    token: String,
 }
 
 impl Server {
@@ -95,11 +97,12 @@ impl Server {
             for line in BufReader::new(stdout).lines() {
                 let Ok(line) = line else { break };
                 if let Some(p) = line.trim().strip_prefix("PORT ") {
-                    let _ = tx.send(p.parse::<u16>().ok());
+                    let (port, token) = p.split_once(' ').unwrap_or((p, ""));
+                    let _ = tx.send(port.parse::<u16>().ok().map(|port| (port, token.to_string())));
                 }
             }
         });
-        let port = match rx.recv_timeout(Duration::from_secs(30)) {
+        let (port, token) = match rx.recv_timeout(Duration::from_secs(30)) {
             Ok(Some(p)) => p,
             other => {
                 let _ = child.kill();
@@ -107,7 +110,7 @@ impl Server {
                 panic!("the server child did not report its port: {other:?}");
             }
         };
-        Server { child, addr: SocketAddr::from(([127, 0, 0, 1], port)) }
+        Server { child, addr: SocketAddr::from(([127, 0, 0, 1], port)), token }
     }
 
     fn kill(mut self) {
@@ -142,12 +145,12 @@ fn version(v: usize) -> LabelFile {
 }
 
 /// One unconditional PUT; Some(status) when an answer came back.
-fn put(addr: SocketAddr, body: &[u8]) -> Option<u16> {
+fn put(addr: SocketAddr, token: &str, body: &[u8]) -> Option<u16> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).ok()?;
     s.set_write_timeout(Some(Duration::from_secs(20))).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(20))).ok()?;
     let head = format!(
-        "PUT /api/frames/{STEM}/labels HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        "PUT /api/frames/{STEM}/labels HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nX-Planeforge-Token: {token}\r\nContent-Length: {}\r\n\r\n",
         body.len()
     );
     s.write_all(head.as_bytes()).ok()?;
@@ -227,8 +230,9 @@ fn killed_during_save_leaves_old_or_new_file() {
             assert!(body.len() < planeforge_web::MAX_BODY_BYTES, "version {v} is {} bytes", body.len());
             versions.push((v, file));
             let (addr, tx, finished) = (server.addr, done_tx.clone(), finished.clone());
+            let token = server.token.clone();
             senders.push(std::thread::spawn(move || {
-                let status = put(addr, &body);
+                let status = put(addr, &token, &body);
                 finished.fetch_add(1, Ordering::SeqCst);
                 let _ = tx.send((v, status));
             }));
@@ -237,14 +241,18 @@ fn killed_during_save_leaves_old_or_new_file() {
         // Where the kill lands, by round: as soon as the first write's temp file appears (the old
         // version is on disk), or once the file was replaced and then while a later save is being
         // written, or a few milliseconds after the first replacement (between saves).
-        let tmp = labels.join(format!(".{STEM}.json.tmp-{}", server.child.id()));
+        // Temp files are named per writer: `.<name>.tmp-<pid>-<thread>-<n>`.
+        let prefix = format!(".{STEM}.json.tmp-{}-", server.child.id());
+        let tmp_exists = || {
+            temp_files(&labels).iter().any(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with(&prefix)))
+        };
         let all_done = || finished.load(Ordering::SeqCst) == SAVES;
         let replaced = || std::fs::metadata(&path).ok().and_then(|m| m.modified().ok()) != before;
         match round % 3 {
-            0 => wait_for(round, "a save to start writing", || tmp.exists() || all_done()),
+            0 => wait_for(round, "a save to start writing", || tmp_exists() || all_done()),
             1 => {
                 wait_for(round, "a save to reach the disk", replaced);
-                wait_for(round, "a second save to start writing", || tmp.exists() || all_done());
+                wait_for(round, "a second save to start writing", || tmp_exists() || all_done());
             }
             _ => {
                 wait_for(round, "a save to be answered", || finished.load(Ordering::SeqCst) > 0);

@@ -28,9 +28,13 @@ const ctx = canvas.getContext('2d');
 
 function status(msg) { $('status').textContent = msg; }
 
+// The server refuses changes without its token (served in the page) and a JSON content type.
+const TOKEN = document.querySelector('meta[name="planeforge-token"]')?.content || '';
+
 async function api(method, url, body, headers = {}) {
   const opts = { method, headers: { ...headers } };
-  if (body !== undefined) { opts.body = typeof body === 'string' ? body : JSON.stringify(body); opts.headers['Content-Type'] = 'application/json'; }
+  if (method !== 'GET') { opts.headers['X-Planeforge-Token'] = TOKEN; opts.headers['Content-Type'] = 'application/json'; }
+  if (body !== undefined) { opts.body = typeof body === 'string' ? body : JSON.stringify(body); }
   S.busy++;
   try {
     const r = await fetch(url, opts);

@@ -5,7 +5,7 @@
 use crate::cmd::synth::generate_with_bar;
 use anyhow::Context;
 use clap::Parser;
-use planeforge_core::settings::Settings;
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::synth::SynthConfig;
 use std::path::{Path, PathBuf};
 
@@ -92,7 +92,7 @@ fn eval_step(args: &Args, street: &Path) -> anyhow::Result<()> {
     // depth limit, and no slivers under 1/2500 of the frame (the propagation tests' rule).
     let c = street_config(args);
     let min = (c.width * c.height / 2500).to_string();
-    let far = Settings::load(street)?.fit.max_depth_m.to_string();
+    let far = Project::open(street, &Overrides::none())?.settings.fit.max_depth_m.to_string();
     let json = args.dir.join("eval.json");
     let words = [
         "eval",

@@ -4,6 +4,8 @@ use anyhow::Context;
 use planeforge_core::atomic::{write_atomic, write_json};
 use planeforge_core::eval::{evaluate_with_progress, EvalOptions, Matching};
 use planeforge_core::labels::LabelFile;
+use planeforge_core::project::{Overrides, Project};
+use planeforge_core::settings::CONFIG_FILE;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -54,6 +56,19 @@ pub struct Args {
     /// as non-planar, as propagation leaves them (the project's `max_depth_m`).
     #[arg(long, value_name = "METRES")]
     pub max_gt_depth: Option<f64>,
+    /// Override a setting of the project given to --pred or --only-labelled (its out/ folder with
+    /// `--set`-style keys, e.g. to read another workspace's frames); repeatable.
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// A project folder given where a plane-map folder or a label folder is expected: opened through
+/// `core::project` (None when `dir` holds no planeforge.toml).
+fn open_project(dir: &Path, overrides: &Overrides) -> anyhow::Result<Option<Project>> {
+    if !dir.join(CONFIG_FILE).is_file() {
+        return Ok(None);
+    }
+    Ok(Some(Project::open(dir, overrides).with_context(|| format!("opening the project {}", dir.display()))?))
 }
 
 /// Plane ids named by the label files of `dir` (or of `dir/labels`).
@@ -80,12 +95,29 @@ fn parse_matching(s: &str) -> Result<Matching, String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut overrides = Overrides::none();
+    overrides.assign_all(&args.set).context("--set")?;
+    // A project's predictions are its out/ folder, its key labels its labels/ folder.
+    let pred = match open_project(&args.pred, &overrides)? {
+        Some(p) => {
+            p.out().record().with_context(|| format!("reading {}", p.out().record_path().display()))?;
+            p.out().path().to_path_buf()
+        }
+        None => args.pred.clone(),
+    };
+    let labelled = match args.only_labelled.as_deref() {
+        Some(dir) => Some(match open_project(dir, &overrides)? {
+            Some(p) => p.settings.labels_dir(),
+            None => dir.to_path_buf(),
+        }),
+        None => None,
+    };
     let opts = EvalOptions {
         matching: args.matching,
         resize_pred: args.resize_pred,
         strict: args.strict,
         sparse: args.sparse.clone(),
-        gt_plane_ids: args.only_labelled.as_deref().map(labelled_ids).transpose()?,
+        gt_plane_ids: labelled.as_deref().map(labelled_ids).transpose()?,
         min_gt_pixels: args.min_gt_pixels,
         max_gt_depth: args.max_gt_depth,
     };
@@ -99,7 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("ground truth: planes under {} pixels in a frame count as non-planar there", opts.min_gt_pixels);
     }
     let bar = crate::progress::bar(0, "eval");
-    let report = evaluate_with_progress(&args.pred, &args.gt, &opts, &|total| {
+    let report = evaluate_with_progress(&pred, &args.gt, &opts, &|total| {
         bar.set_length(total as u64);
         bar.inc(1);
     })

@@ -3,6 +3,7 @@ use anyhow::{bail, Context};
 use planeforge_core::export::{
     self, resize::Fit, resize::Size, sample::DepthSource, split::SplitRule, ExportOptions, Format,
 };
+use planeforge_core::project::Overrides;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -57,7 +58,8 @@ pub struct Args {
     /// JPEG quality 1-100.
     #[arg(long, default_value_t = 95)]
     pub jpeg_quality: u8,
-    /// Export only the propagated frames instead of failing when some are missing.
+    /// Export the frames that have output instead of failing when frames in reach of a key frame
+    /// have none (frames out of every key frame's reach are always left out, and counted).
     #[arg(long)]
     pub skip_missing: bool,
     /// Leave out frames whose quality record asks for review.
@@ -78,6 +80,10 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Override a project setting while opening each project, e.g. `--set workspace.depth=photometric`
+    /// (repeatable; the keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -90,6 +96,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.coco_polygons && a.format != Format::Coco {
         bail!("--coco-polygons only applies to --format coco");
     }
+    let mut overrides = Overrides::none();
+    overrides.assign_all(&a.set).context("--set")?;
     let opts = ExportOptions {
         format: a.format,
         size: a.size,
@@ -105,6 +113,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         train_list: a.train_list,
         test_list: a.test_list,
         coco_polygons: a.coco_polygons,
+        overrides,
     };
     let progress = BarProgress::default();
     let r = export::export(&a.projects, &a.out, &opts, &progress)
@@ -123,10 +132,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         r.test,
         r.sequences
     );
-    if r.skipped_missing + r.skipped_review > 0 {
+    if r.skipped_out_of_reach + r.skipped_by_propagation + r.skipped_missing + r.skipped_review > 0 {
         println!(
-            "  left out: {} frames without propagated output, {} flagged for review",
-            r.skipped_missing, r.skipped_review
+            "  left out: {} frames out of every key frame's reach, {} skipped by propagation (no usable depth), \
+             {} without propagated output, {} flagged for review",
+            r.skipped_out_of_reach, r.skipped_by_propagation, r.skipped_missing, r.skipped_review
         );
     }
     if matches!(a.format, Format::PlaneRecover | Format::PlaneRcnn | Format::PlaneAe) {

@@ -2,6 +2,7 @@
 //! been read and checked.
 use crate::cmd::inspect::Summary;
 use anyhow::{bail, Context};
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::scene::{Scene, SceneOptions};
 use planeforge_core::settings::{relative_to, Settings, CONFIG_FILE};
 use std::path::{Path, PathBuf};
@@ -76,8 +77,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if scene.is_empty() {
         bail!("{}: the model has no registered images", scene.workspace.sparse_dir.display());
     }
-    let missing: Vec<&str> =
-        (0..scene.len()).filter(|&i| !scene.image_path(i).is_file()).map(|i| scene.frames[i].name.as_str()).collect();
+    let mut missing: Vec<&str> = Vec::new();
+    for i in 0..scene.len() {
+        if !scene.image_path(i)?.is_file() {
+            missing.push(scene.frames[i].name.as_str());
+        }
+    }
     if !missing.is_empty() {
         let shown: Vec<&str> = missing.iter().take(3).copied().collect();
         bail!(
@@ -105,12 +110,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     settings.save()?;
     // The file as written must lead back to the same scene, or later commands would fail.
-    let reopened = Settings::load(&args.project)?.open_scene().context("re-opening the project as written")?;
-    if reopened.len() != scene.len() {
+    let reopened = Project::open(&args.project, &Overrides::none()).context("re-opening the project as written")?;
+    if reopened.scene.len() != scene.len() {
         bail!(
             "{}: re-reading the project found {} frames instead of {}",
             config.display(),
-            reopened.len(),
+            reopened.scene.len(),
             scene.len()
         );
     }

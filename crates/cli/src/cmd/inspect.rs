@@ -100,7 +100,7 @@ impl Summary {
                 images: model.images.values().filter(|i| i.camera_id == c.id).count(),
             })
             .collect();
-        let images_found = (0..scene.len()).filter(|&i| scene.image_path(i).is_file()).count();
+        let images_found = (0..scene.len()).filter(|&i| scene.image_path(i).is_ok_and(|p| p.is_file())).count();
         let dense = scene
             .dense_summary(sample)
             .with_context(|| format!("reading dense maps in {}", scene.workspace.root.display()))?

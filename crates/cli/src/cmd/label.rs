@@ -1,5 +1,6 @@
 //! `planeforge label PROJECT`: serve the labelling and review UI until Ctrl-C.
 use anyhow::Context;
+use planeforge_core::project::Overrides;
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 
@@ -16,10 +17,19 @@ pub struct Args {
     /// Open the UI in the default browser.
     #[arg(long)]
     pub open: bool,
+    /// Override a project setting while serving, e.g. `--set propagate.ahead=8` (repeatable; the
+    /// keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let project = planeforge_web::open(&args.project)?;
+    let mut overrides = Overrides::none();
+    overrides.assign_all(&args.set).context("--set")?;
+    let project = planeforge_web::open(&args.project, &overrides)?;
+    if let planeforge_core::project::ScaleState::Unresolved(why) = &project.keys().scale {
+        eprintln!("note: the metric scale is not resolved yet ({why}); propagation waits for it");
+    }
     if !args.host.is_loopback() {
         eprintln!(
             "warning: binding {} makes the project's labels readable and writable by anyone who can reach this machine",
@@ -28,10 +38,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let addr = SocketAddr::new(args.host, args.port);
     let open = args.open;
-    let frames = project.scene.frames.len();
-    planeforge_web::run_blocking(project, addr, move |bound| {
+    let frames = project.scene().frames.len();
+    planeforge_web::run_blocking(project, addr, move |bound, token| {
         let url = format!("http://{bound}/");
         println!("serving {frames} frame(s) at {url}  (Ctrl-C stops)");
+        println!("API token for scripts (header X-Planeforge-Token): {token}");
         if open {
             // The URL is built from the bound address only, never from request data.
             let _ = std::process::Command::new("xdg-open").arg(&url).spawn();

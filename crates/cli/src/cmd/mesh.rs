@@ -34,13 +34,19 @@ pub struct Args {
     /// Replace an existing output file.
     #[arg(long)]
     pub overwrite: bool,
+    /// Override a project setting while opening it, e.g. `--set workspace.depth=photometric`
+    /// (repeatable; the keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     if a.out.exists() && !a.overwrite {
         anyhow::bail!("{} exists; pass --overwrite to replace it", a.out.display());
     }
-    let p = Propagated::open(&a.project, true).with_context(|| format!("open {}", a.project.display()))?;
+    let mut overrides = planeforge_core::project::Overrides::none();
+    overrides.assign_all(&a.set).context("--set")?;
+    let p = Propagated::open(&a.project, &overrides, true).with_context(|| format!("open {}", a.project.display()))?;
     let opts = MeshOptions {
         extent: a.extent,
         cell_m: a.cell,

@@ -2,6 +2,7 @@
 use super::export::BarProgress;
 use anyhow::Context;
 use planeforge_core::export::preview::{self, PreviewOptions};
+use planeforge_core::project::Overrides;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -26,6 +27,10 @@ pub struct Args {
     /// Replace a previous preview in a non-empty output folder.
     #[arg(long)]
     pub overwrite: bool,
+    /// Override a project setting while opening it, e.g. `--set workspace.depth=photometric`
+    /// (repeatable; the keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -41,6 +46,8 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    let mut overrides = Overrides::none();
+    overrides.assign_all(&a.set).context("--set")?;
     let opts = PreviewOptions {
         panel_width: a.panel_width,
         depth_near: a.depth_range.0,
@@ -48,13 +55,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         sheet_columns: a.sheet_columns,
         sheet_frames: a.sheet_frames,
         overwrite: a.overwrite,
+        overrides,
     };
     let r = preview::preview(&a.project, &a.out, &opts, &BarProgress::default())
         .with_context(|| format!("preview of {} into {}", a.project.display(), a.out.display()))?;
     println!(
-        "preview of {} frames ({} flagged for review, {} not propagated) in {}: open {}",
+        "preview of {} frames ({} flagged for review, {} out of reach or skipped, {} not propagated) in {}: open {}",
         r.frames,
         r.flagged,
+        r.left_out,
         r.missing,
         a.out.display(),
         a.out.join("index.html").display()

@@ -5,8 +5,7 @@ use anyhow::{bail, Context};
 use indicatif::ProgressBar;
 use planeforge_core::project::{Overrides, Project};
 use planeforge_core::propagate::run::Progress;
-use planeforge_core::propagate::{self, Method};
-use planeforge_core::scene::Scene;
+use planeforge_core::propagate::Method;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -31,7 +30,7 @@ pub struct Args {
     /// Output folder [default: PROJECT/out].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Worker threads [default: all cores].
+    /// Worker threads [default: all cores; more than the machine has are reduced to its cores].
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
     /// Print the summary as one JSON object.
@@ -47,6 +46,20 @@ fn parse_method(s: &str) -> Result<Method, String> {
     s.parse()
 }
 
+/// The worker count for `--jobs`: at least 1, at most the machine's cores (more threads than
+/// cores only add memory, one frame's maps each).
+pub fn clamp_jobs(jobs: usize) -> anyhow::Result<usize> {
+    if jobs == 0 {
+        bail!("--jobs 0: give at least one worker thread");
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if jobs > cores {
+        eprintln!("note: --jobs {jobs} is more than the {cores} core(s) of this machine; using {cores}");
+        return Ok(cores);
+    }
+    Ok(jobs)
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut overrides = Overrides::none();
     if let Some(m) = args.method {
@@ -58,40 +71,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(b) = args.behind {
         overrides.set("propagate.behind", b as i64);
     }
-    for s in &args.set {
-        overrides.assign(s).context("--set")?;
-    }
+    overrides.assign_all(&args.set).context("--set")?;
     if let Some(out) = &args.out {
         overrides.out_dir(out);
     }
     if let Some(j) = args.jobs {
-        rayon::ThreadPoolBuilder::new().num_threads(j.max(1)).build_global().ok();
+        let jobs = clamp_jobs(j)?;
+        rayon::ThreadPoolBuilder::new().num_threads(jobs).build_global().ok();
     }
     let project = Project::open(&args.project, &overrides)
         .with_context(|| format!("opening the project {}", args.project.display()))?;
     let settings = &project.settings;
-    settings.propagate.validate()?;
-    let scene = &project.scene;
-    let keys = &project.keys;
     let mut notes = project.label_notes.clone();
-    if keys.is_empty() {
+    if project.keys.is_empty() {
         for n in &notes {
             eprintln!("warning: {n}");
         }
-        bail!(
-            "{}: no label file names a frame of the workspace; nothing to propagate",
-            settings.labels_dir().display()
-        );
     }
     let targets = match &args.frames {
-        Some(list) => Some(parse_frames(list, scene)?),
+        Some(list) => Some(project.parse_frames(list).context("--frames")?),
         None => None,
     };
     let metric = project.metric()?.clone();
-    let scale_notes = &project.scale_notes;
-    let source = project.source()?;
     let out_dir = project.out().path().to_path_buf();
-    let sink = project.out().writer()?;
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let on_progress = |p: Progress| {
         let Ok(mut b) = bar.lock() else { return };
@@ -109,20 +111,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     };
-    let report = propagate::propagate(
-        &source,
-        keys,
-        &settings.fit,
-        &settings.propagate,
-        targets.as_deref(),
-        &sink,
-        &on_progress,
-    )?;
+    let result = project.propagate(targets.as_deref(), &on_progress);
     if let Ok(mut b) = bar.lock() {
         if let Some(b) = b.take() {
             b.finish_and_clear();
         }
     }
+    let report = result.with_context(|| format!("propagating into {}", out_dir.display()))?;
     notes.extend(report.messages.iter().cloned());
     let summary = serde_json::json!({
         "method": settings.propagate.method.as_str(),
@@ -140,7 +135,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{summary}");
     } else {
-        for n in scale_notes {
+        for n in &project.scale_notes {
             println!("{n}");
         }
         for n in &notes {
@@ -162,28 +157,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// `A..B` ranges and single stems/names → frame indices.
-fn parse_frames(list: &str, scene: &Scene) -> anyhow::Result<Vec<usize>> {
-    let find = |s: &str| -> anyhow::Result<usize> {
-        scene.find(s.trim()).with_context(|| format!("--frames: no frame is named {:?}", s.trim()))
-    };
-    let mut out = Vec::new();
-    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        match item.split_once("..") {
-            Some((a, b)) => {
-                let (a, b) = (find(a)?, find(b)?);
-                let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
-                out.extend(lo..=hi);
-            }
-            None => out.push(find(item)?),
-        }
-    }
-    out.sort_unstable();
-    out.dedup();
-    if out.is_empty() {
-        bail!("--frames {list:?} names no frame");
-    }
-    Ok(out)
 }

@@ -14,6 +14,10 @@ pub struct Args {
     /// Log every N-th frame.
     #[arg(long, default_value_t = 1)]
     pub every: usize,
+    /// Override a project setting while opening it, e.g. `--set workspace.depth=photometric`
+    /// (repeatable; the keys of planeforge.toml, values in TOML syntax).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 #[cfg(not(feature = "rerun"))]
@@ -39,7 +43,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.save.is_none() && !a.spawn {
         anyhow::bail!("pass --save run.rrd or --spawn");
     }
-    let p = Propagated::open(&a.project, true).with_context(|| format!("open {}", a.project.display()))?;
+    let mut overrides = planeforge_core::project::Overrides::none();
+    overrides.assign_all(&a.set).context("--set")?;
+    let p = Propagated::open(&a.project, &overrides, true).with_context(|| format!("open {}", a.project.display()))?;
     let builder = rerun::RecordingStreamBuilder::new("planeforge");
     let rec = match (&a.save, a.spawn) {
         (Some(path), _) => builder.save(path)?,

@@ -95,6 +95,10 @@ fn mean_vec<'a>(values: impl Iterator<Item = Option<&'a Vec<f64>>>, len: usize) 
 }
 
 const SEG_TR: &str = "valid mask = union of GT plane masks (GT non-planar excluded); masks + one rest channel; VOI log terms dropped where min(joint, marginal product) <= 1e-8; SC weights = areas inside the mask; per-image mean (metrics.md 3.6, PlaneTR/PlaneRecTR evaluateMasks)";
+/// Why PlaneRCNN's covering can exceed 1 (printed under the number when it does).
+pub const PLANERCNN_SC_NOTE: &str = "planercnn.sc may exceed 1: PlaneRCNN weights each mask's best IoU by its \
+     whole-image area but divides by the pixels inside the valid mask (GT depth > 1e-4), so masks reaching \
+     where GT depth is missing push it above 1 (metrics.md 3.6); planerecover.sc and planetr.sc are at most 1";
 const SEG_RCNN: &str = "valid mask = GT depth > 1e-4; masks + one rest channel; VOI log terms dropped where min(joint, marginal product) <= 1e-8; SC weights = whole-image mask areas; per-image mean (metrics.md 3.6, PlaneRCNN evaluateMasksTensor)";
 const SEG_PR: &str = "all pixels, no valid mask, non-planar is one more segment; per-image mean (metrics.md 2, PlaneRecover eval_planes.m)";
 
@@ -165,7 +169,11 @@ impl EvalReport {
             out.push(self.metric(
                 &format!("{family}.sc"),
                 "",
-                format!("segmentation covering (symmetric, IoU-weighted); {def}"),
+                if family == "planercnn" {
+                    format!("segmentation covering (symmetric, IoU-weighted); {def}; {PLANERCNN_SC_NOTE}")
+                } else {
+                    format!("segmentation covering (symmetric, IoU-weighted); {def}")
+                },
                 |f| get(f).map(|s| s.sc),
             ));
             if family == "planerecover" {
@@ -432,10 +440,16 @@ impl EvalReport {
                 (Some(v), u) => format!("{v:.4} {u}"),
             };
             let _ = writeln!(s, "{:<42} {:>12} {:>6} {:>6}", m.name, v, m.images, m.undefined);
+            if m.name == "planercnn.sc" && m.value.is_some_and(|v| v > 1.0) {
+                let _ = writeln!(s, "  {PLANERCNN_SC_NOTE}");
+            }
         }
         let _ = writeln!(s, "\nrecall curves (%)");
         for c in self.curves() {
-            let ts: Vec<String> = c.thresholds.iter().map(|t| format!("{t:>5.3}")).collect();
+            // Shortest form of each threshold (0.05, 7.5, 10), every column one wider than the
+            // widest so that neighbours never run together.
+            let ts: Vec<String> = c.thresholds.iter().map(|t| format!("{t}")).collect();
+            let width = ts.iter().map(String::len).max().unwrap_or(0).max(5) + 1;
             let step = if c.thresholds.len() > 13 { 2 } else { 1 };
             let _ = writeln!(
                 s,
@@ -448,11 +462,11 @@ impl EvalReport {
                 s,
                 "  {:<5} {}",
                 c.threshold_unit,
-                ts.iter().step_by(step).map(|t| format!("{t:>6}")).collect::<String>()
+                ts.iter().step_by(step).map(|t| format!("{t:>width$}")).collect::<String>()
             );
             let vals = match &c.values {
-                Some(v) => v.iter().step_by(step).map(|x| format!("{:>6.1}", 100.0 * x)).collect::<String>(),
-                None => "     -".into(),
+                Some(v) => v.iter().step_by(step).map(|x| format!("{:>width$.1}", 100.0 * x)).collect::<String>(),
+                None => format!("{:>width$}", "-"),
             };
             let _ = writeln!(s, "  {:<5} {vals}", "%");
         }

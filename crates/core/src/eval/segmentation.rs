@@ -158,6 +158,19 @@ mod tests {
     }
 
     #[test]
+    fn planercnn_covering_exceeds_one_when_masks_leave_the_valid_mask() {
+        // Two segments predicted exactly inside V (IoU 1 each), but each mask has as many pixels
+        // again where GT depth is missing: whole-image areas 2·|inside V| over N inside V give 2.
+        let t = DMatrix::from_row_slice(2, 2, &[3.0, 0.0, 0.0, 5.0]);
+        let whole = [6.0, 10.0];
+        let s = masked(&t, &whole, &whole).unwrap();
+        assert!((s.sc - 2.0).abs() < 1e-12, "{}", s.sc);
+        // With the areas inside V (PlaneTR's weights) the same table scores exactly 1.
+        let inside = [3.0, 5.0];
+        assert!((masked(&t, &inside, &inside).unwrap().sc - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn one_segment_split_in_two_halves() {
         // 4 GT pixels in one segment, predicted as 2 + 2: RI = 1 − (16/2 + 8/2 − 8)/6 = 1/3,
         // VOI = H(V) = 1 bit, SC = ½(2·½ + 2·½ + 4·½)/4 = ½.

@@ -202,7 +202,7 @@ fn frame_annotations(dir: &OutDir, j: &Job<'_>, size: Option<Size>, opts: &Expor
     let (labels, planes, file_name) = match size {
         None => {
             let rel = format!("{folder}/{}", p.scene.frames[j.frame.index].name.replace('\\', "/"));
-            dir.copy(&rel, &p.image_path(j.frame))?;
+            dir.copy(&rel, &p.image_path(j.frame)?)?;
             (p.labels(j.frame)?, j.frame.planes.clone(), rel)
         }
         Some(size) => {

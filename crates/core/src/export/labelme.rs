@@ -79,7 +79,7 @@ pub(crate) fn write_frame(dir: &OutDir, j: &Job<'_>, size: Option<Size>, opts: &
     let (labels, planes, image_rel, camera) = match size {
         None => {
             let rel = frame.name.replace('\\', "/");
-            dir.copy(&format!("{folder}/{rel}"), &p.image_path(j.frame))?;
+            dir.copy(&format!("{folder}/{rel}"), &p.image_path(j.frame)?)?;
             let camera =
                 json!({"model": cam.model.name(), "width": cam.width, "height": cam.height, "params": cam.params});
             (p.labels(j.frame)?, j.frame.planes.clone(), rel, camera)

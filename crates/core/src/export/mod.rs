@@ -108,6 +108,9 @@ pub struct ExportOptions {
     pub test_list: Option<String>,
     /// COCO: polygons for planes without holes (RLE otherwise) instead of RLE for all.
     pub coco_polygons: bool,
+    /// Changes to each project's settings (`--set`), applied when it is opened.
+    #[serde(skip)]
+    pub overrides: crate::project::Overrides,
 }
 
 impl Default for ExportOptions {
@@ -127,6 +130,7 @@ impl Default for ExportOptions {
             train_list: None,
             test_list: None,
             coco_polygons: false,
+            overrides: crate::project::Overrides::none(),
         }
     }
 }
@@ -150,7 +154,12 @@ pub struct ExportReport {
     pub frames: usize,
     pub train: usize,
     pub test: usize,
+    /// Frames without output that should have it, left out with `skip_missing`.
     pub skipped_missing: usize,
+    /// Frames no key frame reaches (the run record says so): left out by design.
+    pub skipped_out_of_reach: usize,
+    /// Frames propagation skipped for want of usable input (no depth map, a bad map).
+    pub skipped_by_propagation: usize,
     pub skipped_review: usize,
     pub depth: DepthStats,
     pub frames_without_depth: usize,
@@ -199,7 +208,7 @@ pub fn export(projects: &[PathBuf], out: &Path, opts: &ExportOptions, progress: 
         return Err(Error::Invalid(format!("JPEG quality {} is not within 1..=100", opts.jpeg_quality)));
     }
     let opened: Vec<Propagated> =
-        projects.iter().map(|p| Propagated::open(p, opts.skip_missing)).collect::<Result<_>>()?;
+        projects.iter().map(|p| Propagated::open(p, &opts.overrides, opts.skip_missing)).collect::<Result<_>>()?;
     let dir = OutDir::prepare(out, opts.overwrite)?;
     let size = opts.size.or(opts.format.default_size());
 
@@ -213,6 +222,8 @@ pub fn export(projects: &[PathBuf], out: &Path, opts: &ExportOptions, progress: 
     let mut jobs = Vec::new();
     for (seq, p) in opened.iter().enumerate() {
         report.skipped_missing += p.missing.len();
+        report.skipped_out_of_reach += p.out_of_reach.len();
+        report.skipped_by_propagation += p.skipped.len();
         let mut ordinal = 0;
         for f in &p.frames {
             if opts.skip_review && f.planes.quality.review {

@@ -73,7 +73,7 @@ pub(crate) fn write_frame(dir: &OutDir, j: &Job<'_>, opts: &ExportOptions, size:
         ("segmentation", Array::u8(&[h, w], &seg)),
         ("boundary", Array::u8(&[h, w, 2], &vec![0; h * w * 2])),
         ("num_planes", Array::i64(&[1], &[recs.len() as i64])),
-        ("image_path", Array::string(&j.project.image_path(j.frame).display().to_string())),
+        ("image_path", Array::string(&j.project.image_path(j.frame)?.display().to_string())),
         ("info", Array::f32(&[20], &info)),
     ];
     dir.write(&format!("{split}/{name}"), &npy::npz(&members)?)?;

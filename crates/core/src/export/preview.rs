@@ -25,6 +25,9 @@ pub struct PreviewOptions {
     /// Not part of the manifest: a re-run with it writes the same bytes.
     #[serde(skip)]
     pub overwrite: bool,
+    /// Changes to the project's settings (`--set`), applied when it is opened.
+    #[serde(skip)]
+    pub overrides: crate::project::Overrides,
 }
 
 impl Default for PreviewOptions {
@@ -36,6 +39,7 @@ impl Default for PreviewOptions {
             sheet_columns: 4,
             sheet_frames: 24,
             overwrite: false,
+            overrides: crate::project::Overrides::none(),
         }
     }
 }
@@ -43,7 +47,10 @@ impl Default for PreviewOptions {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct PreviewReport {
     pub frames: usize,
+    /// Frames without output (never propagated, or missing on disk).
     pub missing: usize,
+    /// Frames out of every key frame's reach, or skipped by propagation.
+    pub left_out: usize,
     pub flagged: usize,
     pub files: usize,
 }
@@ -103,7 +110,7 @@ pub fn side_by_side(p: &Propagated, f: &PropagatedFrame, opts: &PreviewOptions) 
 }
 
 pub fn preview(project: &Path, out: &Path, opts: &PreviewOptions, progress: &dyn Progress) -> Result<PreviewReport> {
-    let p = Propagated::open(project, true)?;
+    let p = Propagated::open(project, &opts.overrides, true)?;
     let dir = OutDir::prepare(out, opts.overwrite)?;
     progress.start(p.frames.len() as u64, "preview");
     let sheet_pick: Vec<usize> = spread(p.frames.len(), opts.sheet_frames.max(1));
@@ -139,7 +146,13 @@ pub fn preview(project: &Path, out: &Path, opts: &PreviewOptions, progress: &dyn
     dir.write("index.html", report_html(&p, opts, &sheet_stems).as_bytes())?;
     let flagged = p.frames.iter().filter(|f| f.planes.quality.review).count();
     let files = dir.finish("preview", serde_json::json!({"options": opts, "frames": p.frames.len()}))? + 1;
-    Ok(PreviewReport { frames: p.frames.len(), missing: p.missing.len(), flagged, files })
+    Ok(PreviewReport {
+        frames: p.frames.len(),
+        missing: p.missing.len(),
+        left_out: p.out_of_reach.len() + p.skipped.len(),
+        flagged,
+        files,
+    })
 }
 
 /// `k` indices spread evenly over 0..n.

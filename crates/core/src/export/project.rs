@@ -1,8 +1,11 @@
-//! A propagated project as the exporters read it: settings, scene, metric scale and, per frame,
-//! `out/planes/<stem>.json` with `out/segmentation/<stem>.png`. Everything that can be checked
-//! without decoding the maps is checked in [`Propagated::open`], before any exporter writes a file.
+//! A propagated project as the exporters read it: the project opened through
+//! [`Project::open`](crate::project::Project::open), the scale its run record says `out/` was
+//! written in, and per frame `out/planes/<stem>.json` with `out/segmentation/<stem>.png`.
+//! Everything that can be checked without decoding the maps is checked in [`Propagated::open`],
+//! before any exporter writes a file.
 use crate::error::{Error, Result};
-use crate::records::{FramePlanes, ScaleRecord};
+use crate::project::{FrameState, Overrides, Project, RunRecord};
+use crate::records::FramePlanes;
 use crate::scene::Scene;
 use crate::settings::Settings;
 use image::GrayImage;
@@ -25,31 +28,68 @@ pub struct Propagated {
     pub dir: PathBuf,
     pub settings: Settings,
     pub scene: Scene,
-    /// Metres per model unit.
+    /// Metres per model unit `out/` was written in (from its run record).
     pub scale: f64,
     /// Where the scale came from (for reports).
     pub scale_source: String,
     /// The propagated frames, in sequence order.
     pub frames: Vec<PropagatedFrame>,
-    /// Stems of scene frames without propagated output (only with `allow_missing`).
+    /// Stems of frames left out because no key frame reaches them (the run record says so).
+    pub out_of_reach: Vec<String>,
+    /// Stems of frames propagation skipped, with the reason (no usable depth map, …).
+    pub skipped: Vec<(String, String)>,
+    /// Stems of frames without output that should have it (only with `allow_missing`): never
+    /// propagated, or written by a run but missing on disk.
     pub missing: Vec<String>,
+    pub record: RunRecord,
 }
 
 impl Propagated {
-    /// Opens a project. Without `allow_missing`, a frame lacking either output file is an error
-    /// that names the first missing files.
-    pub fn open(dir: &Path, allow_missing: bool) -> Result<Propagated> {
-        let settings = Settings::load(dir)?;
-        let scene = settings.open_scene()?;
-        let (scale, scale_source) = resolve_scale(&settings, &scene)?;
-        let planes_dir = settings.out_dir().join("planes");
-        let seg_dir = settings.out_dir().join("segmentation");
+    /// Opens a project. Frames the run record lists as out of reach or skipped are left out (and
+    /// counted); without `allow_missing`, a frame that should have output but has none is an
+    /// error naming it.
+    pub fn open(dir: &Path, overrides: &Overrides, allow_missing: bool) -> Result<Propagated> {
+        let project = Project::open(dir, overrides)?;
+        let out = project.out().clone();
+        let Some(record) = out.record()? else {
+            let legacy = out.path().join("planes").is_dir();
+            return Err(Error::Invalid(format!(
+                "{}: no run record ({}){}; run `planeforge propagate {}` first",
+                dir.display(),
+                out.record_path().display(),
+                if legacy { ", so the files in it cannot be told apart from an older run's" } else { "" },
+                dir.display()
+            )));
+        };
+        let (scale, scale_source) = record_scale(&record, &project)?;
+        let Project { settings, scene, .. } = project;
         let mut frames = Vec::new();
+        let mut out_of_reach = Vec::new();
+        let mut skipped = Vec::new();
         let mut missing = Vec::new();
         let mut missing_files = Vec::new();
+        let mut never = 0usize;
         for f in &scene.frames {
-            let pj = planes_dir.join(format!("{}.json", f.stem));
-            let sp = seg_dir.join(format!("{}.png", f.stem));
+            let entry = record.frames.get(&f.stem);
+            match entry.map(|e| e.state) {
+                Some(FrameState::OutOfReach) => {
+                    out_of_reach.push(f.stem.clone());
+                    continue;
+                }
+                Some(FrameState::Skipped) => {
+                    let why = entry.and_then(|e| e.reason.clone()).unwrap_or_default();
+                    skipped.push((f.stem.clone(), why));
+                    continue;
+                }
+                None => {
+                    never += 1;
+                    missing.push(f.stem.clone());
+                    continue;
+                }
+                Some(FrameState::Written) => {}
+            }
+            let pj = out.planes_path(&f.stem);
+            let sp = out.segmentation_path(&f.stem);
             let (has_p, has_s) = (pj.is_file(), sp.is_file());
             if !(has_p && has_s) {
                 missing.push(f.stem.clone());
@@ -63,25 +103,44 @@ impl Propagated {
             }
             frames.push((f.index, f.stem.clone(), pj, sp));
         }
-        if frames.is_empty() {
-            return Err(Error::Invalid(format!(
-                "{}: no frame has propagated output in {} (run `planeforge propagate {}` first)",
-                dir.display(),
-                settings.out_dir().display(),
-                dir.display()
-            )));
-        }
         if !missing.is_empty() && !allow_missing {
-            let shown: Vec<String> = missing_files.iter().take(4).map(|p| p.display().to_string()).collect();
+            let mut why = Vec::new();
+            if !missing_files.is_empty() {
+                let shown: Vec<String> = missing_files.iter().take(4).map(|p| p.display().to_string()).collect();
+                why.push(format!(
+                    "{} written by propagation but missing ({}{})",
+                    missing.len() - never,
+                    shown.join(", "),
+                    if missing_files.len() > 4 { ", …" } else { "" }
+                ));
+            }
+            if never > 0 {
+                let shown: Vec<&str> =
+                    missing.iter().filter(|s| !record.frames.contains_key(*s)).take(4).map(String::as_str).collect();
+                why.push(format!(
+                    "{never} never propagated ({}{})",
+                    shown.join(", "),
+                    if never > 4 { ", …" } else { "" }
+                ));
+            }
             return Err(Error::Invalid(format!(
-                "{} of {} frames are not propagated (missing {}{}); propagate them or pass --skip-missing",
+                "{} of {} frames in reach of a key frame have no output: {}; propagate them again or pass --skip-missing",
                 missing.len(),
                 scene.len(),
-                shown.join(", "),
-                if missing_files.len() > 4 { ", …" } else { "" }
+                why.join("; ")
             )));
         }
-        let mut out = Vec::with_capacity(frames.len());
+        if frames.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{}: no frame has propagated output in {} ({} out of reach, {} skipped, {} missing)",
+                dir.display(),
+                out.path().display(),
+                out_of_reach.len(),
+                skipped.len(),
+                missing.len()
+            )));
+        }
+        let mut out_frames = Vec::with_capacity(frames.len());
         for (index, stem, pj, sp) in frames {
             let planes: FramePlanes = crate::atomic::read_json(&pj)?;
             check_planes(&planes, &pj, &scene, index)?;
@@ -92,9 +151,20 @@ impl Propagated {
                     format!("is {w}×{h} but {} says {}×{}", pj.display(), planes.width, planes.height),
                 ));
             }
-            out.push(PropagatedFrame { index, stem, planes, segmentation: sp });
+            out_frames.push(PropagatedFrame { index, stem, planes, segmentation: sp });
         }
-        Ok(Propagated { dir: dir.to_path_buf(), settings, scene, scale, scale_source, frames: out, missing })
+        Ok(Propagated {
+            dir: dir.to_path_buf(),
+            settings,
+            scene,
+            scale,
+            scale_source,
+            frames: out_frames,
+            out_of_reach,
+            skipped,
+            missing,
+            record,
+        })
     }
 
     /// The frame's label map at image resolution, checked against its planes record.
@@ -154,13 +224,13 @@ impl Propagated {
         &self.scene.frames[frame.index].camera
     }
 
-    pub fn image_path(&self, frame: &PropagatedFrame) -> PathBuf {
+    pub fn image_path(&self, frame: &PropagatedFrame) -> Result<PathBuf> {
         self.scene.image_path(frame.index)
     }
 
     /// Reads the frame's image as RGB, checking its size against the camera.
     pub fn image(&self, frame: &PropagatedFrame) -> Result<image::RgbImage> {
-        let path = self.image_path(frame);
+        let path = self.image_path(frame)?;
         let img = image::open(&path).map_err(|e| Error::Image { path: path.clone(), source: e })?.to_rgb8();
         let cam = self.camera(frame);
         if (img.width() as u64, img.height() as u64) != (cam.width, cam.height) {
@@ -180,64 +250,49 @@ impl Propagated {
     }
 }
 
-/// Metres per model unit of the project, and where it came from. A project must say how its
-/// units become metres: exported depth and planes are metric.
-pub fn resolve_scale(settings: &Settings, scene: &Scene) -> Result<(f64, String)> {
-    let cfg = settings.project_dir.join(crate::settings::CONFIG_FILE);
-    if let Some(f) = settings.scale.factor {
-        return Ok((f, format!("[scale] factor = {f}")));
-    }
-    let how = if settings.scale.camera_height.is_some() {
-        "camera_height"
-    } else if settings.scale.poses.is_some() {
-        "poses"
-    } else {
-        return Err(Error::format(
-            &cfg,
-            "no [scale] is set, so depth cannot be exported in metres: set scale.factor (metres per model \
-             unit; 1.0 for a metric workspace), scale.camera_height or scale.poses",
-        ));
+/// The scale `out/` was written in, from its run record: one scale for every run owning a written
+/// frame, and one that says how model units became metres (exported depth and planes are metric).
+fn record_scale(record: &RunRecord, project: &Project) -> Result<(f64, String)> {
+    let owners: BTreeSet<u64> =
+        record.frames.values().filter(|f| f.state == FrameState::Written).map(|f| f.run).collect();
+    let runs: Vec<_> = owners.iter().filter_map(|id| record.run(*id)).collect();
+    let Some(first) = runs.first() else {
+        return Ok((1.0, "no frame written".into()));
     };
-    // camera_height / poses are resolved by propagation, which records the result.
-    let record = settings.out_dir().join("scale.json");
-    if record.is_file() {
-        let r: ScaleRecord = crate::atomic::read_json(&record)?;
-        if r.metres_per_unit.is_finite() && r.metres_per_unit > 0.0 {
-            return Ok((r.metres_per_unit, format!("{} ([scale] {how})", record.display())));
+    for r in &runs[1..] {
+        let (a, b) = (first.scale.metres_per_unit, r.scale.metres_per_unit);
+        if (a - b).abs() > 1e-12 * a.abs().max(b.abs()) || first.scale.alignment != r.scale.alignment {
+            return Err(Error::Invalid(format!(
+                "{}: out/ holds frames of run {} ({} m per model unit, {}) and of run {} ({} m per model unit, {}); \
+                 propagate every frame again in one run",
+                project.dir().display(),
+                first.id,
+                a,
+                first.scale.source,
+                r.id,
+                b,
+                r.scale.source
+            )));
         }
-        return Err(Error::format(&record, format!("metres_per_unit {} is not positive", r.metres_per_unit)));
     }
-    if scene.scale != 1.0 {
-        return Ok((scene.scale, format!("scene ([scale] {how})")));
+    if !first.scale.given {
+        return Err(Error::format(
+            project.settings.config_path(),
+            "no [scale] was set when out/ was propagated, so depth cannot be exported in metres: set scale.factor \
+             (metres per model unit; 1.0 for a metric workspace), scale.camera_height or scale.poses, then propagate \
+             again",
+        ));
     }
-    // Fall back to the metric poses the propagation wrote: distance between two far-apart cameras.
-    if let Some(s) = scale_from_records(settings, scene) {
-        return Ok((s, format!("metric poses in out/planes ([scale] {how})")));
-    }
-    Err(Error::format(
-        &cfg,
+    let from = if runs.len() == 1 {
+        format!("{} (run {})", first.scale.source, first.id)
+    } else {
         format!(
-            "[scale] {how} is set but no resolved scale was found ({} is missing); run propagation",
-            record.display()
-        ),
-    ))
-}
-
-fn scale_from_records(settings: &Settings, scene: &Scene) -> Option<f64> {
-    let dir = settings.out_dir().join("planes");
-    let read = |i: usize| -> Option<(Vector3<f64>, Vector3<f64>)> {
-        let f = &scene.frames[i];
-        let fp: FramePlanes = crate::atomic::read_json(&dir.join(format!("{}.json", f.stem))).ok()?;
-        let q = fp.cam_from_world?;
-        let metric = Pose::from_qt([q[0], q[1], q[2], q[3]], [q[4], q[5], q[6]]).center().coords;
-        Some((f.cam_from_world.center().coords, metric))
+            "{} (runs {})",
+            first.scale.source,
+            runs.iter().map(|r| r.id.to_string()).collect::<Vec<_>>().join(", ")
+        )
     };
-    // The first and last frames with a metric pose: the longest baseline.
-    let a = (0..scene.len()).find_map(read)?;
-    let b = (0..scene.len()).rev().find_map(read)?;
-    let model = (a.0 - b.0).norm();
-    let metric = (a.1 - b.1).norm();
-    (model > 1e-9 && metric > 0.0).then(|| metric / model)
+    Ok((first.scale.metres_per_unit, from))
 }
 
 fn check_planes(p: &FramePlanes, path: &Path, scene: &Scene, index: usize) -> Result<()> {

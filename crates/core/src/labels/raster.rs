@@ -300,7 +300,12 @@ fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
 }
 
 /// Fills the polygon (even-odd, pixel-centre rule) into `mask` (OR), clipped to the mask;
-/// returns the number of pixel centres inside the polygon and the mask.
+/// returns the number of pixel centres inside the polygon.
+///
+/// Each edge toggles, on every pixel-centre row it crosses, the parity of the columns from its
+/// crossing to the right edge; a prefix XOR along each row then gives the even-odd inside test.
+/// Cost is O(vertices + crossings + bounding-box pixels) and memory one byte per bounding-box
+/// pixel: no per-row lists, no sort, whatever the polygon's shape.
 fn fill_even_odd(pts: &[[f64; 2]], mask: &mut Mask) -> usize {
     let ring = distinct_ring(pts);
     if ring.len() < 3 || mask.width == 0 || mask.height == 0 {
@@ -313,37 +318,46 @@ fn fill_even_odd(pts: &[[f64; 2]], mask: &mut Mask) -> usize {
     if r0 >= r1 {
         return 0;
     }
-    // Edge table: per row, the x crossings of the centre line y = r + 0.5. An edge covers the rows
-    // with centre in [min(y0, y1), max(y0, y1)), so a vertex on a centre line is counted once.
-    let mut crossings: Vec<Vec<f64>> = vec![Vec::new(); r1 - r0];
+    let w = mask.width;
+    // Columns that can be inside: centres within the polygon's x-range. Every row has an even
+    // number of crossings, so parity is back to 0 past the last one.
+    let (xmin, xmax) = ring.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[0]), hi.max(p[0])));
+    let c0 = (xmin - 0.5).ceil().clamp(0.0, w as f64) as usize;
+    let c1 = (xmax - 0.5).ceil().clamp(0.0, w as f64) as usize;
+    if c0 >= c1 {
+        return 0;
+    }
+    // Toggle marks: row k of the box, column c0 + j for j in 0..=(c1 - c0).
+    let stride = c1 - c0 + 1;
+    let mut toggles = vec![0u8; (r1 - r0) * stride];
     let n = ring.len();
     for i in 0..n {
         let (p, q) = (ring[i], ring[(i + 1) % n]);
         if p[1] == q[1] {
             continue;
         }
+        // An edge covers the rows with centre in [min(y0, y1), max(y0, y1)), so a vertex on a
+        // centre line is counted once.
         let (lo, hi) = if p[1] < q[1] { (p, q) } else { (q, p) };
         let ra = ((lo[1] - 0.5).ceil().max(r0 as f64)) as usize;
         let rb = ((hi[1] - 0.5).ceil().min(r1 as f64)).max(ra as f64) as usize;
         let slope = (hi[0] - lo[0]) / (hi[1] - lo[1]);
         for r in ra..rb {
-            let y = r as f64 + 0.5;
-            crossings[r - r0].push(lo[0] + (y - lo[1]) * slope);
+            let x = lo[0] + (r as f64 + 0.5 - lo[1]) * slope;
+            // Columns with centre c + 0.5 >= x, i.e. c >= ceil(x - 0.5), flip.
+            let c = (x - 0.5).ceil().clamp(c0 as f64, c1 as f64) as usize;
+            toggles[(r - r0) * stride + (c - c0)] ^= 1;
         }
     }
     let mut inside = 0usize;
-    let w = mask.width as f64;
-    for (k, xs) in crossings.iter_mut().enumerate() {
-        xs.sort_by(f64::total_cmp);
-        let row = r0 + k;
-        for pair in xs.chunks_exact(2) {
-            // Columns with centre c + 0.5 in [xa, xb).
-            let ca = (pair[0] - 0.5).ceil().clamp(0.0, w) as usize;
-            let cb = (pair[1] - 0.5).ceil().clamp(0.0, w) as usize;
-            if cb > ca {
-                inside += cb - ca;
-                let base = row * mask.width;
-                mask.data[base + ca..base + cb].iter_mut().for_each(|b| *b = true);
+    for (k, row) in toggles.chunks_exact(stride).enumerate() {
+        let base = (r0 + k) * w + c0;
+        let mut parity = 0u8;
+        for (j, t) in row[..stride - 1].iter().enumerate() {
+            parity ^= t;
+            if parity != 0 {
+                inside += 1;
+                mask.data[base + j] = true;
             }
         }
     }

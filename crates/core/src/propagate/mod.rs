@@ -21,7 +21,11 @@
 //!
 //! Everything inside this module is metric: a [`source::FrameSource`] hands out poses and depth in
 //! metres (see [`crate::scale`]).
+use crate::settings::InvalidKey;
 use serde::{Deserialize, Serialize};
+
+/// Largest accepted `fatten_px`: a wider band is no longer a depth-map artefact.
+pub const MAX_FATTEN_PX: usize = 64;
 
 pub mod claim;
 pub mod classic;
@@ -202,29 +206,52 @@ impl PropagateSettings {
         1.0 / (s * s)
     }
 
-    /// Checks the values that would make propagation meaningless.
-    pub fn validate(&self) -> crate::Result<()> {
-        let bad = |what: &str| Err(crate::Error::Invalid(format!("[propagate] {what}")));
-        if !(self.depth_rel >= 0.0 && self.depth_abs_m >= 0.0 && self.depth_rel + self.depth_abs_m > 0.0) {
-            return bad("depth_rel and depth_abs_m must be ≥ 0 and not both 0");
+    /// Rejects values that would make propagation meaningless (NaN, negative, out of range),
+    /// naming the key.
+    pub fn validate(&self) -> Result<(), InvalidKey> {
+        let bad = |key: &'static str, msg: String| Err(InvalidKey::new("propagate", key, msg));
+        let finite_non_negative = [
+            ("depth_rel", self.depth_rel),
+            ("depth_abs_m", self.depth_abs_m),
+            ("grow_m", self.grow_m),
+            ("merge_max_deg", self.merge_max_deg),
+            ("consensus_max_deg", self.consensus_max_deg),
+            ("review_residual_m", self.review_residual_m),
+            ("review_rel", self.review_rel),
+            ("photometric_rel", self.photometric_rel),
+        ];
+        for (key, v) in finite_non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("must be a finite number >= 0, found {v}"));
+            }
         }
-        if !(self.normal_max_deg > 0.0 && self.normal_max_deg <= 180.0) {
-            return bad("normal_max_deg must be in (0, 180]");
+        if self.depth_rel + self.depth_abs_m <= 0.0 {
+            return bad("depth_abs_m", "depth_rel and depth_abs_m are both 0: no pixel lies on a plane".into());
         }
-        if !(self.normal_sigma_deg > 0.0) {
-            return bad("normal_sigma_deg must be > 0");
+        for (key, v) in [("normal_max_deg", self.normal_max_deg), ("normal_sigma_deg", self.normal_sigma_deg)] {
+            if !(v > 0.0 && v <= 180.0) {
+                return bad(key, format!("must be an angle within (0, 180] degrees, found {v}"));
+            }
         }
-        if !(self.grow_m >= 0.0) || !(self.near_m > 0.0) {
-            return bad("grow_m must be ≥ 0 and near_m > 0");
+        if !(self.near_m.is_finite() && self.near_m > 0.0) {
+            return bad("near_m", format!("must be a positive number of metres, found {}", self.near_m));
         }
-        if !(0.0..=1.0).contains(&self.min_inlier_ratio) || !(0.0..=1.0).contains(&self.min_support) {
-            return bad("min_inlier_ratio and min_support must be in [0, 1]");
+        let fractions = [
+            ("min_inlier_ratio", self.min_inlier_ratio),
+            ("min_support", self.min_support),
+            ("merge_min_overlap", self.merge_min_overlap),
+            ("review_min_coverage", self.review_min_coverage),
+        ];
+        for (key, v) in fractions {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(key, format!("must be a fraction within [0, 1], found {v}"));
+            }
         }
         if self.refine_stride == 0 {
-            return bad("refine_stride must be ≥ 1");
+            return bad("refine_stride", "must be at least 1".into());
         }
-        if !(self.merge_max_deg >= 0.0) || !(0.0..=1.0).contains(&self.merge_min_overlap) {
-            return bad("merge_max_deg must be ≥ 0 and merge_min_overlap in [0, 1]");
+        if self.fatten_px > MAX_FATTEN_PX {
+            return bad("fatten_px", format!("must be at most {MAX_FATTEN_PX} pixels, found {}", self.fatten_px));
         }
         Ok(())
     }

@@ -13,7 +13,7 @@ use crate::error::Result;
 use crate::fit::FitSettings;
 use crate::labels::raster::rasterise;
 use crate::plane::Plane;
-use crate::sink::{FrameResult, Sink};
+use crate::sink::{FrameOutcome, FrameResult, RunOutcome, Sink};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
@@ -151,7 +151,11 @@ fn load_maps(
     super::source::load_frame(source, frame, second, settings.normals_from_depth)
 }
 
-/// Fits the key frames, refines, and writes every scheduled frame into `sink`.
+/// Fits the key frames, refines, and writes every scheduled frame into `sink`, then tells the sink
+/// what became of every frame asked for ([`Sink::finish`]). The first frame the sink cannot store
+/// stops the run (frames not yet started are not computed), and the run then fails with an error
+/// naming the frames not written and the cause; frames whose input is unusable (no depth map, a bad
+/// map) are skipped with a message and do not fail the run.
 pub fn propagate(
     source: &dyn FrameSource,
     keys: &[KeyFrameLabels],
@@ -161,6 +165,7 @@ pub fn propagate(
     sink: &dyn Sink,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Report> {
+    fit.validate()?;
     settings.validate()?;
     let rays = RayCache::default();
     progress(Progress::Stage { name: "key frames", total: keys.len() });
@@ -180,28 +185,61 @@ pub fn propagate(
     progress(Progress::Stage { name: "frames", total: plans.len() });
     let written = std::sync::atomic::AtomicUsize::new(0);
     let review = std::sync::atomic::AtomicUsize::new(0);
+    // Set by the first write that fails: the frames after it are not computed.
+    let stopped: Mutex<Option<String>> = Mutex::new(None);
+    let outcomes: Mutex<BTreeMap<usize, FrameOutcome>> = Mutex::new(BTreeMap::new());
+    let record = |frame: usize, o: FrameOutcome| {
+        if let Ok(mut m) = outcomes.lock() {
+            m.insert(frame, o);
+        }
+    };
+    let stop_reason = || stopped.lock().ok().and_then(|s| s.clone());
     let finish = |res: Result<Option<FrameResult>>, plan: &TargetPlan| {
         let name = &source.frames()[plan.frame].name;
         match res {
-            Ok(Some(result)) => {
-                if result.planes.quality.review {
-                    review.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                }
-                match sink.accept(&result) {
-                    Ok(()) => {
-                        written.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            Ok(Some(result)) => match sink.accept(&result) {
+                Ok(()) => {
+                    if result.planes.quality.review {
+                        review.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     }
-                    Err(e) => note(FrameMessage::for_frame(plan.frame, name, format!("not written: {e}"))),
+                    written.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    record(plan.frame, FrameOutcome::Written);
                 }
+                Err(e) => {
+                    if let Ok(mut s) = stopped.lock() {
+                        s.get_or_insert_with(|| e.to_string());
+                    }
+                    record(plan.frame, FrameOutcome::NotWritten(e.to_string()));
+                }
+            },
+            Ok(None) => {
+                note(FrameMessage::for_frame(plan.frame, name, "no depth map; frame skipped"));
+                record(plan.frame, FrameOutcome::Skipped("no depth map".into()));
             }
-            Ok(None) => note(FrameMessage::for_frame(plan.frame, name, "no depth map; frame skipped")),
-            Err(e) => note(FrameMessage::for_frame(plan.frame, name, format!("{e}; frame skipped"))),
+            Err(e) => {
+                note(FrameMessage::for_frame(plan.frame, name, format!("{e}; frame skipped")));
+                record(plan.frame, FrameOutcome::Skipped(e.to_string()));
+            }
         }
         progress(Progress::Step);
+    };
+    // A frame not started because an earlier write failed.
+    let cancelled = |plan: &TargetPlan| -> bool {
+        match stop_reason() {
+            Some(why) => {
+                record(plan.frame, FrameOutcome::NotWritten(format!("not attempted after a write failed: {why}")));
+                progress(Progress::Step);
+                true
+            }
+            None => false,
+        }
     };
     match settings.method {
         Method::Claim => {
             plans.par_iter().for_each(|plan| {
+                if cancelled(plan) {
+                    return;
+                }
                 let res = if plan.is_key {
                     key_frame_answer(source, &map, plan, fit, settings, &rays)
                 } else {
@@ -214,6 +252,12 @@ pub fn propagate(
             let cache = KeyCache::default();
             let chunk = (rayon::current_num_threads() * 2).max(8);
             for group in plans.chunks(chunk) {
+                if stop_reason().is_some() {
+                    group.iter().for_each(|plan| {
+                        cancelled(plan);
+                    });
+                    continue;
+                }
                 let needed: BTreeSet<usize> =
                     group.iter().filter(|p| !p.is_key).flat_map(|p| p.keys.iter().copied()).collect();
                 cache.keep_only(&needed);
@@ -230,6 +274,9 @@ pub fn propagate(
                     }
                 }
                 group.par_iter().for_each(|plan| {
+                    if cancelled(plan) {
+                        return;
+                    }
                     let res = if plan.is_key {
                         key_frame_answer(source, &map, plan, fit, settings, &rays)
                     } else {
@@ -242,6 +289,43 @@ pub fn propagate(
     }
     messages.extend(messages_mx.into_inner().unwrap_or_default());
     messages.sort_by_key(|m| m.frame.map_or(0, |f| f + 1));
+    let mut by_frame = outcomes.into_inner().unwrap_or_default();
+    let wanted: Vec<usize> = match targets {
+        Some(t) => t.iter().copied().filter(|&i| i < n_frames).collect::<BTreeSet<_>>().into_iter().collect(),
+        None => (0..n_frames).collect(),
+    };
+    let outcome = RunOutcome {
+        frames: wanted
+            .iter()
+            .map(|&i| {
+                let o = by_frame.remove(&i).unwrap_or(FrameOutcome::OutOfReach);
+                (i, source.frames()[i].stem.clone(), o)
+            })
+            .collect(),
+        partial: targets.is_some(),
+    };
+    let not_written = outcome.not_written();
+    if !not_written.is_empty() {
+        let finished = sink.finish(&outcome);
+        let cause = stop_reason().unwrap_or_else(|| not_written[0].1.to_string());
+        let shown: Vec<&str> = not_written.iter().take(12).map(|f| f.0).collect();
+        let more = if not_written.len() > shown.len() {
+            format!(" and {} more", not_written.len() - 12)
+        } else {
+            String::new()
+        };
+        let kept = match finished {
+            Ok(()) => "the previous output is left as it was".to_string(),
+            Err(e) => format!("and the partial output could not be discarded: {e}"),
+        };
+        return Err(crate::Error::Invalid(format!(
+            "{} of {} frame(s) could not be written ({}{more}): {cause}; {kept}",
+            not_written.len(),
+            plans.len(),
+            shown.join(", ")
+        )));
+    }
+    sink.finish(&outcome)?;
     Ok(Report {
         frames_scheduled: plans.len(),
         frames_written: written.into_inner(),

@@ -1,12 +1,15 @@
 //! A tiny propagated project with known geometry, written the way the pipeline writes one:
 //! COLMAP text model (model units), images, geometric depth maps, planeforge.toml with a scale
-//! factor, and out/segmentation + out/planes from the true planes.
+//! factor, and out/ (segmentation, planes, run record) from the true planes, written through the
+//! project's `OutDir`.
 #![allow(dead_code)]
 use image::{GrayImage, Rgb, RgbImage};
 use nalgebra::{Point3, Vector3};
 use planeforge_core::colmap::{Camera, CameraModel, DepthMap, Image, Pose, Reconstruction};
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::records::{FramePlanes, LabelRecord, Quality};
 use planeforge_core::settings::Settings;
+use planeforge_core::sink::{FrameOutcome, FrameResult, RunOutcome, Sink};
 use planeforge_core::Plane;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -161,14 +164,24 @@ pub fn build_with(edit: impl FnOnce(&mut Settings)) -> Fixture {
     settings.scale.factor = Some(SCALE);
     edit(&mut settings);
     settings.save().unwrap();
-    for (k, t) in truth.iter().enumerate() {
-        write_out(&project, t, k);
-    }
+    write_out(&project, &truth);
     Fixture { _tmp: tmp, root, project, truth }
 }
 
-/// out/ files from the truth: labels numbered against plane order (not equal to the ids).
-pub fn write_out(project: &Path, t: &Truth, k: usize) {
+/// out/ from the truth, written the way propagation writes it: one run through the project's
+/// `OutDir`, every frame written.
+pub fn write_out(project: &Path, truth: &[Truth]) {
+    let p = Project::open(project, &Overrides::none()).unwrap();
+    let run = p.run_writer().unwrap();
+    for (k, t) in truth.iter().enumerate() {
+        run.accept(&frame_result(t, k)).unwrap();
+    }
+    let frames = truth.iter().enumerate().map(|(k, t)| (k, t.stem.clone(), FrameOutcome::Written)).collect();
+    run.finish(&RunOutcome { frames, partial: false }).unwrap();
+}
+
+/// A frame's answer from the truth: labels numbered against plane order (not equal to the ids).
+pub fn frame_result(t: &Truth, k: usize) -> FrameResult {
     let present: Vec<(u32, &'static str, Plane)> =
         planes().into_iter().filter(|(id, _, _)| t.plane.iter().any(|p| *p == Some(*id))).collect();
     let label_of: BTreeMap<u32, u8> =
@@ -176,10 +189,6 @@ pub fn write_out(project: &Path, t: &Truth, k: usize) {
     let labels =
         GrayImage::from_raw(W as u32, H as u32, t.plane.iter().map(|p| p.map_or(0, |id| label_of[&id])).collect())
             .unwrap();
-    let out = project.join("out");
-    std::fs::create_dir_all(out.join("segmentation")).unwrap();
-    std::fs::create_dir_all(out.join("planes")).unwrap();
-    labels.save(out.join("segmentation").join(format!("{}.png", t.stem))).unwrap();
     let q = t.pose.qvec();
     let tr = t.pose.translation;
     let records = present
@@ -218,7 +227,7 @@ pub fn write_out(project: &Path, t: &Truth, k: usize) {
             ..Default::default()
         },
     };
-    planeforge_core::atomic::write_json(&out.join("planes").join(format!("{}.json", t.stem)), &fp).unwrap();
+    FrameResult { frame_index: k, stem: t.stem.clone(), labels, planes: fp }
 }
 
 /// All files under a folder with their bytes, relative paths sorted.

@@ -27,12 +27,28 @@ pub fn street(dir: &Path, frames: usize) {
     synth::generate(&config, dir, &mut |_| {}).expect("synthetic street");
 }
 
+/// Tokens of the servers this test process started, by address: `request` sends them the way the
+/// UI does.
+static TOKENS: std::sync::Mutex<Vec<(SocketAddr, String)>> = std::sync::Mutex::new(Vec::new());
+
+/// The token of the server at `addr`.
+pub fn token(addr: SocketAddr) -> String {
+    TOKENS.lock().unwrap().iter().find(|(a, _)| *a == addr).map(|(_, t)| t.clone()).unwrap_or_default()
+}
+
 /// Serves `project` on a free port in a background thread; the server lives as long as the test.
 pub fn serve(project: &Path) -> SocketAddr {
-    let p = planeforge_web::open(project).expect("open project");
+    let p = planeforge_web::open(project, &planeforge_core::project::Overrides::none()).expect("open project");
+    serve_opened(p)
+}
+
+/// Serves an opened project on a free port in a background thread.
+pub fn serve_opened(p: std::sync::Arc<planeforge_web::Project>) -> SocketAddr {
+    let token = p.token().to_string();
     let std_listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
     std_listener.set_nonblocking(true).expect("nonblocking");
     let addr = std_listener.local_addr().expect("addr");
+    TOKENS.lock().unwrap().push((addr, token));
     std::thread::spawn(move || {
         let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("rt");
         rt.block_on(async move {
@@ -58,11 +74,31 @@ impl Reply {
     }
 }
 
-/// Sends one request with `target` written verbatim into the request line.
+/// Sends one request with `target` written verbatim into the request line, as the UI would:
+/// `Host` the server's address and, for anything but GET, the server's token and a JSON content
+/// type unless `headers` give their own.
 pub fn request(addr: SocketAddr, method: &str, target: &str, headers: &[(&str, &str)], body: &[u8]) -> Reply {
+    let host = addr.to_string();
+    let token = token(addr);
+    let given = |name: &str| headers.iter().any(|(k, _)| k.eq_ignore_ascii_case(name));
+    let mut all: Vec<(&str, &str)> = vec![("Host", host.as_str())];
+    if method != "GET" {
+        if !given("X-Planeforge-Token") {
+            all.push(("X-Planeforge-Token", token.as_str()));
+        }
+        if !given("Content-Type") {
+            all.push(("Content-Type", "application/json"));
+        }
+    }
+    all.extend_from_slice(headers);
+    raw_request(addr, method, target, &all, body)
+}
+
+/// Sends one request with exactly these headers (plus `Connection` and `Content-Length`).
+pub fn raw_request(addr: SocketAddr, method: &str, target: &str, headers: &[(&str, &str)], body: &[u8]) -> Reply {
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(60))).ok();
-    let mut head = format!("{method} {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    let mut head = format!("{method} {target} HTTP/1.1\r\nConnection: close\r\n");
     for (k, v) in headers {
         head.push_str(&format!("{k}: {v}\r\n"));
     }

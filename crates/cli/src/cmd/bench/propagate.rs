@@ -4,15 +4,11 @@
 //! PNG encoding is not included. Prints one JSON line.
 use anyhow::{bail, Context};
 use planeforge_core::labels::raster::rasterise;
+use planeforge_core::project::{Overrides, Project};
 use planeforge_core::propagate::claim::{self, Candidate};
 use planeforge_core::propagate::quality::{frame_result, Provenance};
 use planeforge_core::propagate::rays::RayCache;
-use planeforge_core::propagate::{
-    classic, load_key_labels, plane_map, run, FrameSource, PropagateSettings, SceneSource,
-};
-use planeforge_core::scale::{self, Metric};
-use planeforge_core::scene::{Scene, SceneOptions};
-use planeforge_core::settings::Settings;
+use planeforge_core::propagate::{classic, plane_map, run, FrameSource};
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -77,17 +73,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             tmp.path().to_path_buf()
         }
     };
-    let settings = Settings::load(&dir)?;
-    let scene = Scene::open(&settings.workspace_path(), &SceneOptions::default())?;
-    let (keys, _) = load_key_labels(&settings.labels_dir(), SceneSource::new(&scene, Metric::identity()).frames());
+    let project = Project::open(&dir, &Overrides::none())?;
+    let (settings, keys) = (&project.settings, &project.keys);
     if keys.is_empty() {
         bail!("{}: no key frames", dir.display());
     }
-    let (metric, _) = scale::resolve(&scene, &settings.scale, &settings.project_dir, &keys, &settings.fit)?;
-    let source = SceneSource::new(&scene, metric);
-    let ps = PropagateSettings::default();
+    let source = project.source()?;
+    let ps = settings.propagate.clone();
     let rays = RayCache::default();
-    let (map, _) = plane_map::build(&source, &keys, &settings.fit, &ps, &rays);
+    let (map, _) = plane_map::build(&source, keys, &settings.fit, &ps, &rays);
     let (plans, _) = run::schedule(&map, source.frames().len(), &ps, None);
     let plans: Vec<_> = plans.into_iter().filter(|p| !p.is_key).take(args.targets).collect();
     if plans.is_empty() {
