@@ -6,7 +6,7 @@ mod progress;
 
 /// Piecewise-planar datasets from an image sequence and its COLMAP reconstruction.
 ///
-/// Typical flow: sfm → init → label → propagate → export → train → eval.
+/// Typical flow: sfm (→ mvs) → init → label → propagate → export → train → eval.
 /// `planeforge demo` runs the whole flow on a synthetic street.
 #[derive(Parser)]
 #[command(name = "planeforge", version, about, long_about = None)]
@@ -23,6 +23,8 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Run COLMAP on a folder of images (known intrinsics, sequential matching).
     Sfm(cmd::sfm::Args),
+    /// Dense depth and normal maps on the CPU (our own multi-view stereo) for a COLMAP workspace.
+    Mvs(cmd::mvs::Args),
     /// Create a planeforge project for a COLMAP workspace.
     Init(cmd::init::Args),
     /// Generate a synthetic street with exact ground truth, as a COLMAP workspace and project.
@@ -47,7 +49,7 @@ enum Command {
     Predict(cmd::predict::Args),
     /// Reproducible experiments (the dissertation's re-training).
     Experiment(cmd::experiment::Args),
-    /// Benchmarks printing JSON lines (ransac, synth, colmap, eval, propagate).
+    /// Benchmarks printing JSON lines (ransac, synth, colmap, eval, propagate, mvs).
     Bench(cmd::bench::Args),
 }
 
@@ -57,6 +59,7 @@ fn main() {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Sfm(a) => cmd::sfm::run(a),
+        Command::Mvs(a) => cmd::mvs::run(a),
         Command::Init(a) => cmd::init::run(a),
         Command::Synth(a) => cmd::synth::run(a),
         Command::Label(a) => cmd::label::run(a),

@@ -1,13 +1,19 @@
-//! `planeforge sfm` with the real COLMAP on ten PandaSet frames at reduced size, checked against
-//! PandaSet's own poses; plus the failure paths, which need no COLMAP.
+//! `planeforge sfm --dense` with the real COLMAP on ten PandaSet frames at reduced size, checked
+//! against PandaSet's own poses (dense maps by planeforge's stereo where COLMAP has no CUDA); plus the failure paths, which need no COLMAP.
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use planeforge_colmap::{CameraModel, Reconstruction, Workspace};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The fixture in the `shared/` folder beside the checkout (or beside a folder above it).
 fn pandaset() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/pandaset-002-front")
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    here.ancestors()
+        .skip(2)
+        .map(|a| a.join("shared/data/pandaset-002-front"))
+        .find(|p| p.is_dir())
+        .unwrap_or_else(|| here.join("../../../shared/data/pandaset-002-front"))
 }
 
 fn planeforge(args: &[&str]) -> Output {
@@ -87,7 +93,18 @@ fn sfm_registers_ten_pandaset_frames() {
         !String::from_utf8_lossy(&Command::new("colmap").args(["patch_match_stereo", "-h"]).output().unwrap().stdout)
             .contains("requires CUDA");
     if !cuda {
-        assert!(stdout.contains("built without CUDA"), "{stdout}");
+        // Without CUDA the dense maps come from planeforge's own stereo, at the features' size.
+        assert!(stdout.contains("by planeforge mvs"), "{stdout}");
+        for k in 50..60 {
+            for kind in ["photometric", "geometric"] {
+                let d =
+                    planeforge_colmap::DepthMap::read(&ws.join(format!("dense/stereo/depth_maps/{k}.jpg.{kind}.bin")))
+                        .unwrap();
+                assert_eq!((d.width(), d.height()), (640, 360), "{k} {kind}");
+                let valid = (0..640 * 360).filter(|&i| d.depth(i / 640, i % 640) > 0.0).count();
+                assert!(valid > 640 * 360 / 5, "{k} {kind}: {valid} pixels with depth");
+            }
+        }
     }
     for step in ["feature_extractor", "sequential_matcher", "mapper", "image_undistorter"] {
         let log = std::fs::read_to_string(ws.join("logs").join(format!("{step}.log"))).unwrap();

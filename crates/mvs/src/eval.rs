@@ -257,3 +257,74 @@ pub fn sparse_interpolation(
     }
     DepthMap::new(width, height, depth)
 }
+
+/// A reference frame in COLMAP's layout (`gt/stereo/depth_maps/<name>.geometric.bin`,
+/// `gt/semantic/<stem>.png`, as the PandaSet fixture stores LiDAR depth and classes).
+pub struct ReferenceFrame {
+    pub depth: DepthMap,
+    pub classes: Vec<u8>,
+}
+
+/// Reads frame `name` of a reference folder; classes are empty where there is no class image.
+pub fn reference_frame(gt: &std::path::Path, name: &str) -> crate::Result<ReferenceFrame> {
+    let depth = DepthMap::read(&gt.join("stereo/depth_maps").join(format!("{name}.geometric.bin")))?;
+    let stem = name.rsplit_once('.').map_or(name, |(s, _)| s);
+    let sem = gt.join("semantic").join(format!("{stem}.png"));
+    let classes = if sem.is_file() {
+        let img =
+            image::open(&sem).map_err(|e| crate::Error::Image { path: sem.clone(), msg: e.to_string() })?.into_luma8();
+        if (img.width() as usize, img.height() as usize) != (depth.width(), depth.height()) {
+            return Err(crate::Error::Image { path: sem, msg: "class image and depth map differ in size".into() });
+        }
+        img.into_raw()
+    } else {
+        Vec::new()
+    };
+    Ok(ReferenceFrame { depth, classes })
+}
+
+/// What to measure in `evaluate`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Maps {
+    /// The sparse model's points interpolated in each image (the floor).
+    SparseInterpolation,
+    Dense(planeforge_colmap::MapKind),
+}
+
+/// Tallies of `maps` of the frames `names` of a computed workspace against the reference folder
+/// `gt` on reference depths in `range` (the model's units must be the reference's).
+pub fn evaluate(
+    stereo: &crate::Stereo,
+    gt: &std::path::Path,
+    names: &[String],
+    maps: Maps,
+    range: (f32, f32),
+) -> crate::Result<Counts> {
+    let mut total = Counts::default();
+    for name in names {
+        let frame = stereo
+            .frames
+            .iter()
+            .find(|f| &f.name == name)
+            .ok_or_else(|| crate::Error::Invalid(format!("{name}: not a registered image")))?;
+        let r = reference_frame(gt, name)?;
+        let cam = &stereo.model.cameras[&stereo.model.images[&frame.image_id].camera_id];
+        let (fx, fy, cx, cy) = cam.focal_principal()?;
+        let k = Intrinsics { fx: fx as f32, fy: fy as f32, cx: cx as f32, cy: cy as f32 }
+            .scaled((cam.width as usize, cam.height as usize), (r.depth.width(), r.depth.height()));
+        let normals = reference_normals(&r.depth, &k);
+        let counts = match maps {
+            Maps::SparseInterpolation => {
+                let fl = sparse_interpolation(&stereo.model, frame.image_id, &k, r.depth.width(), r.depth.height());
+                compare(&fl, None, 1.0, &r.depth, &r.classes, &normals, range)
+            }
+            Maps::Dense(kind) => {
+                let d = DepthMap::read(&stereo.map_path(name, kind, false))?;
+                let n = NormalMap::read(&stereo.map_path(name, kind, true))?;
+                compare(&d, Some(&n), 1.0, &r.depth, &r.classes, &normals, range)
+            }
+        };
+        total.add(&counts);
+    }
+    Ok(total)
+}

@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use image::{imageops, ImageBuffer, Luma};
 use std::path::Path;
+use wide::f32x8;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gray {
@@ -99,6 +100,23 @@ impl Sampler {
     pub fn block(&self, x0: usize, y0: usize) -> ([f32; 2], [f32; 2]) {
         let i = y0 * self.width + x0;
         (self.pairs[i], self.pairs[i + self.width])
+    }
+
+    /// The four values of the 2×2 cells whose top-left pixels have linear indices `i` (each at
+    /// most (h − 2)·w + w − 2), as eight lanes each: top-left, top-right, bottom-left, bottom-right.
+    /// Built straight from the loaded pairs, so no lane goes through memory one at a time.
+    #[inline(always)]
+    pub fn gather(&self, i: [i32; 8]) -> (f32x8, f32x8, f32x8, f32x8) {
+        let w = self.width;
+        let p = &self.pairs;
+        let t = i.map(|k| p[k as usize]);
+        let b = i.map(|k| p[k as usize + w]);
+        (
+            f32x8::new([t[0][0], t[1][0], t[2][0], t[3][0], t[4][0], t[5][0], t[6][0], t[7][0]]),
+            f32x8::new([t[0][1], t[1][1], t[2][1], t[3][1], t[4][1], t[5][1], t[6][1], t[7][1]]),
+            f32x8::new([b[0][0], b[1][0], b[2][0], b[3][0], b[4][0], b[5][0], b[6][0], b[7][0]]),
+            f32x8::new([b[0][1], b[1][1], b[2][1], b[3][1], b[4][1], b[5][1], b[6][1], b[7][1]]),
+        )
     }
 
     /// Bilinear value at continuous image coordinates (x, y), clamped to the pixel centres.

@@ -108,11 +108,11 @@ impl RefPatch {
             w[k] = wk;
             r[k] = v;
         }
-        let inv_sum_w = sw.recip();
+        let inv_sum_w = f32x8::ONE / sw;
         let mean = swr * inv_sum_w;
         let var = swr2 * inv_sum_w - mean * mean;
         let textured = var.simd_gt(f32x8::splat(MIN_VARIANCE));
-        let norm = (var * sw).max(f32x8::splat(1e-12)).sqrt().recip();
+        let norm = f32x8::ONE / (var * sw).fast_max(f32x8::splat(1e-12)).sqrt();
         let mut rn = [f32x8::ZERO; MAX_SAMPLES];
         for k in 0..n {
             rn[k] = w[k] * (r[k] - mean) * norm;
@@ -157,7 +157,7 @@ fn warp(k_ref: &Intrinsics, lanes: &Lanes, hyp: &Hyp8, v: &SourceView) -> (Warp,
     let x = [hyp.d * lanes.ray[0], hyp.d * lanes.ray[1], hyp.d];
     // Plane n·X + p = 0 through X; M = R − t nᵀ / p maps the plane's points to the source frame.
     let p = -dot3(&hyp.n, &x);
-    let inv_p = p.recip();
+    let inv_p = f32x8::ONE / p;
     let s = |v: f32| f32x8::splat(v);
     let mut m = [[f32x8::ZERO; 3]; 3];
     for i in 0..3 {
@@ -191,11 +191,11 @@ pub fn cost8(
     let (wp, x) = warp(k_ref, lanes, hyp, v);
     // Triangulation angle between the rays from both centres.
     let b = [x[0] - s(v.center[0]), x[1] - s(v.center[1]), x[2] - s(v.center[2])];
-    let cos_angle = dot3(&x, &b) * (dot3(&x, &x) * dot3(&b, &b)).sqrt().recip();
+    let cos_angle = dot3(&x, &b) / (dot3(&x, &x) * dot3(&b, &b)).sqrt();
 
     let img: &Sampler = v.image;
     let (wf, hf) = (img.width as f32, img.height as f32);
-    let izc = wp.hc[2].recip();
+    let izc = f32x8::ONE / wp.hc[2];
     let (xc, yc) = (wp.hc[0] * izc, wp.hc[1] * izc);
     let inside = wp.hc[2].simd_gt(f32x8::ZERO)
         & xc.simd_gt(f32x8::ZERO)
@@ -209,6 +209,7 @@ pub fn cost8(
 
     let (xmax, ymax) = (s(wf - 1.0), s(hf - 1.0));
     let (x0max, y0max) = (i32x8::splat(img.width as i32 - 2), i32x8::splat(img.height as i32 - 2));
+    let wv = s(img.width as f32);
     let half = s(0.5);
     let (mut sa, mut sb, mut sc) = (f32x8::ZERO, f32x8::ZERO, f32x8::ZERO);
     for k in 0..win.len() {
@@ -216,37 +217,29 @@ pub fn cost8(
         let hx = dy.mul_add(wp.h1[0], dx.mul_add(wp.h0[0], wp.hc[0]));
         let hy = dy.mul_add(wp.h1[1], dx.mul_add(wp.h0[1], wp.hc[1]));
         let hz = dy.mul_add(wp.h1[2], dx.mul_add(wp.h0[2], wp.hc[2]));
-        let iz = hz.recip();
-        let xs = (hx * iz - half).max(f32x8::ZERO).min(xmax);
-        let ys = (hy * iz - half).max(f32x8::ZERO).min(ymax);
-        let x0 = xs.trunc_int().min(x0max);
-        let y0 = ys.trunc_int().min(y0max);
-        let fx = xs - f32x8::from_i32x8(x0);
-        let fy = ys - f32x8::from_i32x8(y0);
-        let (x0a, y0a) = (x0.to_array(), y0.to_array());
-        let mut tl = [0f32; 8];
-        let mut tr = [0f32; 8];
-        let mut bl = [0f32; 8];
-        let mut br = [0f32; 8];
-        for l in 0..8 {
-            let (a, b) = img.block(x0a[l] as usize, y0a[l] as usize);
-            tl[l] = a[0];
-            tr[l] = a[1];
-            bl[l] = b[0];
-            br[l] = b[1];
-        }
-        let (tl, tr, bl, br) = (f32x8::new(tl), f32x8::new(tr), f32x8::new(bl), f32x8::new(br));
+        // Exact division: `recip` is a 12-bit estimate on SSE, a tenth of a pixel at x = 500.
+        let iz = f32x8::ONE / hz;
+        let xs = (hx * iz - half).fast_max(f32x8::ZERO).fast_min(xmax);
+        let ys = (hy * iz - half).fast_max(f32x8::ZERO).fast_min(ymax);
+        let x0 = xs.fast_trunc_int().min(x0max);
+        let y0 = ys.fast_trunc_int().min(y0max);
+        let (x0f, y0f) = (f32x8::from_i32x8(x0), f32x8::from_i32x8(y0));
+        let fx = xs - x0f;
+        let fy = ys - y0f;
+        // Linear index of the cell's top-left pixel; exact in f32 below 2^24 pixels.
+        let i = y0f.mul_add(wv, x0f).fast_trunc_int().to_array();
+        let (tl, tr, bl, br) = img.gather(i);
         let top = fx.mul_add(tr - tl, tl);
         let bottom = fx.mul_add(br - bl, bl);
         let val = fy.mul_add(bottom - top, top);
         sa = patch.rn[k].mul_add(val, sa);
-        let wv = patch.w[k] * val;
-        sb += wv;
-        sc = wv.mul_add(val, sc);
+        let wval = patch.w[k] * val;
+        sb += wval;
+        sc = wval.mul_add(val, sc);
     }
     let var_w = sc - sb * sb * patch.inv_sum_w;
     let textured_src = (var_w * patch.inv_sum_w).simd_gt(s(MIN_VARIANCE));
-    let ncc = sa * var_w.max(s(1e-12)).sqrt().recip();
+    let ncc = sa / var_w.fast_max(s(1e-12)).sqrt();
     let cost = (f32x8::ONE - ncc).max(f32x8::ZERO).min(s(MAX_COST));
     let photo = (valid & textured_src).select(cost, s(MAX_COST));
 
@@ -268,7 +261,7 @@ pub fn cost8(
             let has = ds.simd_gt(f32x8::ZERO);
             let xsrc = [ds * (xc - s(v.k.cx)) * s(1.0 / v.k.fx), ds * (yc - s(v.k.cy)) * s(1.0 / v.k.fy), ds];
             let back = [0, 1, 2].map(|i| dot3(&v.r_inv[i].map(s), &xsrc) + s(v.t_inv[i]));
-            let iz = back[2].recip();
+            let iz = f32x8::ONE / back[2];
             let xr = s(k_ref.fx).mul_add(back[0] * iz, s(k_ref.cx));
             let yr = s(k_ref.fy).mul_add(back[1] * iz, s(k_ref.cy));
             let (ex, ey) = (xr - lanes.px, yr - lanes.py);

@@ -10,12 +10,15 @@ pub struct Options {
     pub sources: usize,
     /// Scales of the coarse-to-fine pyramid (1 = the map size only).
     pub scales: usize,
-    /// Photometric iterations at each scale (each one red and one black half-sweep).
+    /// Photometric iterations at each coarser scale (each one red and one black half-sweep).
     pub iterations: usize,
+    /// Photometric iterations at the finest scale (before the planar prior's).
+    pub fine_iterations: usize,
     /// Iterations of the geometric-consistency pass (0: no `.geometric.bin`).
     pub geometric_iterations: usize,
-    /// Extra iterations with the planar prior after the photometric ones (and in the geometric pass).
+    /// Iterations with the planar prior after the photometric ones at the finest scale.
     pub planar_prior: bool,
+    pub prior_iterations: usize,
     /// Window radius in pixels (11×11 for 5) and the step between its samples.
     pub window_radius: usize,
     pub window_step: usize,
@@ -45,11 +48,13 @@ impl Default for Options {
     fn default() -> Options {
         Options {
             max_image_size: None,
-            sources: 8,
+            sources: 6,
             scales: 3,
             iterations: 3,
+            fine_iterations: 2,
             geometric_iterations: 2,
             planar_prior: true,
+            prior_iterations: 1,
             window_radius: 5,
             window_step: 2,
             sigma_spatial: 5.0,

@@ -13,8 +13,11 @@ use wide::f32x8;
 
 /// Most source views per reference image.
 pub const MAX_VIEWS: usize = 32;
-/// Hypotheses per visit: the current one, eight neighbours, five refinements and the prior's.
-const MAX_HYPS: usize = 15;
+/// Refinement hypotheses per visit: a random depth, a random normal, a perturbed depth, a
+/// perturbed plane.
+const REFINE: usize = 4;
+/// Hypotheses per visit: the current one, eight neighbours, the refinements and the prior's.
+const MAX_HYPS: usize = 9 + REFINE + 1;
 
 /// Per-pixel planes and costs at one scale.
 #[derive(Clone, Debug)]
@@ -342,8 +345,8 @@ fn visit(
     let pn = 0.3 * 0.5f32.powi(iter as i32);
     let mut refine: Vec<([f32; 8], [[f32; 3]; 8])> = Vec::with_capacity(6);
     {
-        let mut d = [[0f32; 8]; 5];
-        let mut n = [[[0f32; 3]; 8]; 5];
+        let mut d = [[0f32; 8]; REFINE];
+        let mut n = [[[0f32; 3]; 8]; REFINE];
         for l in 0..8 {
             let px = idx[l];
             let ray = pb.k.ray(cols[l], row);
@@ -359,13 +362,13 @@ fn visit(
                 ],
                 ray,
             );
-            let combos = [(dr, n0), (d0, nr), (dp, n0), (d0, np), (dp, np)];
+            let combos = [(dr, n0), (d0, nr), (dp, n0), (dp, np)];
             for (k, (dd, nn)) in combos.into_iter().enumerate() {
                 d[k][l] = dd;
                 n[k][l] = nn;
             }
         }
-        for k in 0..5 {
+        for k in 0..REFINE {
             refine.push((d[k], n[k]));
         }
     }

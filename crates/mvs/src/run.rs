@@ -21,9 +21,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Iterations with the planar prior after the photometric ones at the finest scale.
-const PRIOR_ITERATIONS: usize = 2;
-
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pass {
     Photometric,
@@ -219,7 +216,8 @@ impl Stereo {
             return Err(Error::Invalid(format!("{}: the model has no registered images", ws.sparse_dir.display())));
         }
         let frames = frames_in_order(&model);
-        let sources = select_sources(&model, opts.sources.min(MAX_VIEWS));
+        // Every candidate, ranked: the geometric pass takes the best that have photometric maps.
+        let sources = select_sources(&model, usize::MAX);
         let stereo_dir = ws.root.join("stereo");
         Ok(Stereo { ws, model, frames, sources, opts: opts.clone(), stereo_dir })
     }
@@ -343,7 +341,7 @@ impl Stereo {
         }
         let pr = prior::build(st.width, st.height, &pb.k, &support);
         let pbp = Problem { prior: Some(&pr), ..*pb };
-        for it in 0..PRIOR_ITERATIONS {
+        for it in 0..self.opts.prior_iterations {
             iterate(&pbp, st, regions, first_iter + it);
         }
     }
@@ -377,7 +375,7 @@ impl Stereo {
             stages.push(Stage { name, seconds: lap.elapsed().as_secs_f64() });
             *lap = Instant::now();
         };
-        let srcs = &self.sources[&frame.image_id];
+        let srcs = &self.sources[&frame.image_id][..self.sources[&frame.image_id].len().min(self.opts.sources)];
         let reference = self.load(frame.image_id)?;
         let sources: Vec<(u32, Loaded)> =
             srcs.iter().map(|s| Ok((s.image_id, self.load(s.image_id)?))).collect::<Result<_>>()?;
@@ -414,7 +412,7 @@ impl Stereo {
                 Some((c, kc, imgc)) => upsample(&c, &kc, &imgc, &img, &k, views.len(), self.opts.sigma_color),
             };
             compute_costs(&pb, &mut st);
-            for it in 0..iters {
+            for it in 0..if s == 0 { self.opts.fine_iterations } else { iters } {
                 iterate(&pb, &mut st, &regions, it);
             }
             stage(format!("scale {s} ({w}×{h})"), &mut lap);
@@ -469,6 +467,9 @@ impl Stereo {
         let mut sources = Vec::new();
         for s in &self.sources[&frame.image_id] {
             let name = &self.model.images[&s.image_id].name;
+            if sources.len() == self.opts.sources.min(MAX_VIEWS) {
+                break;
+            }
             if !self.has_maps(name, MapKind::Photometric) {
                 continue;
             }
@@ -512,10 +513,6 @@ impl Stereo {
             iterate(&pb, &mut st, &regions, first + it);
         }
         stage("geometric", &mut lap);
-        if self.opts.planar_prior {
-            self.with_prior(&pb, &mut st, frame.image_id, &regions, first + self.opts.geometric_iterations);
-            stage("planar prior", &mut lap);
-        }
         let fp = self.filter_params(true);
         let keep = keep_mask(&st, &support_counts(&pb, &st, &fp), &fp);
         normals::refine(&mut st, &keep, &reference.k);
@@ -539,8 +536,11 @@ impl Stereo {
         let mut pm = String::new();
         let mut fusion = String::new();
         for f in &self.frames {
-            let srcs: Vec<&str> =
-                self.sources[&f.image_id].iter().map(|s| self.model.images[&s.image_id].name.as_str()).collect();
+            let srcs: Vec<&str> = self.sources[&f.image_id]
+                .iter()
+                .take(self.opts.sources)
+                .map(|s| self.model.images[&s.image_id].name.as_str())
+                .collect();
             if srcs.is_empty() {
                 continue;
             }

@@ -8,6 +8,7 @@ pub mod init;
 pub mod inspect;
 pub mod label;
 pub mod mesh;
+pub mod mvs;
 pub mod predict;
 pub mod preview;
 pub mod propagate;

@@ -1,6 +1,7 @@
 //! `planeforge sfm`: COLMAP's command-line program run with the recipe for a car's image sequence
 //! (known intrinsics shared by all images, sequential matching, forward-motion-friendly mapper
-//! initialisation, undistortion, dense stereo where COLMAP has CUDA).
+//! initialisation, undistortion, dense stereo: COLMAP's where it has CUDA, planeforge's own
+//! (`planeforge mvs`, CPU) where it has not).
 //!
 //! COLMAP is always started directly with an argument list, never through a shell, so paths and
 //! values reach it unchanged whatever characters they hold.
@@ -39,6 +40,15 @@ impl CameraModelArg {
     }
 }
 
+/// Which multi-view stereo makes the dense maps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MvsArg {
+    /// COLMAP's patch_match_stereo and stereo_fusion (needs COLMAP built with CUDA).
+    Colmap,
+    /// planeforge's own PatchMatch stereo on the CPU (`planeforge mvs`).
+    Planeforge,
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// Folder of the sequence's images (all of them are used, sub-folders included).
@@ -71,9 +81,13 @@ pub struct Args {
     /// Most SIFT features per image; COLMAP's default is 8192.
     #[arg(long, value_name = "N")]
     pub max_features: Option<u32>,
-    /// Also compute depth and normal maps (patch-match stereo + fusion); needs COLMAP with CUDA.
+    /// Also compute depth and normal maps: COLMAP's patch-match stereo and fusion where COLMAP has
+    /// CUDA, planeforge's own multi-view stereo on the CPU where it has not (see --mvs).
     #[arg(long)]
     pub dense: bool,
+    /// Which stereo makes the dense maps [default: colmap with CUDA, else planeforge]; implies --dense.
+    #[arg(long, value_enum, value_name = "WHICH")]
+    pub mvs: Option<MvsArg>,
     /// The COLMAP program to run.
     #[arg(long, value_name = "PATH", default_value = "colmap")]
     pub colmap: PathBuf,
@@ -94,8 +108,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&sparse).with_context(|| format!("creating {}", sparse.display()))?;
 
     let colmap = Colmap { program: args.colmap.clone(), logs: logs.clone() };
-    let want_dense = args.dense && colmap.has_cuda()?;
-    let total = if want_dense { 6 } else { 4 };
+    let dense_engine = if args.dense || args.mvs.is_some() {
+        let cuda = colmap.has_cuda()?;
+        match args.mvs {
+            Some(MvsArg::Colmap) if !cuda => bail!(
+                "--mvs colmap: COLMAP ({}) was built without CUDA and cannot compute depth maps; use --mvs planeforge",
+                args.colmap.display()
+            ),
+            Some(m) => Some(m),
+            None => Some(if cuda { MvsArg::Colmap } else { MvsArg::Planeforge }),
+        }
+    } else {
+        None
+    };
+    let want_dense = dense_engine == Some(MvsArg::Colmap);
+    let total = match dense_engine {
+        Some(MvsArg::Colmap) => 6,
+        Some(MvsArg::Planeforge) => 5,
+        None => 4,
+    };
     let fixed = args.camera_params.is_some();
 
     let mut extract = vec![
@@ -222,6 +253,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
     }
 
+    let mut ours = None;
+    if dense_engine == Some(MvsArg::Planeforge) {
+        let started = Instant::now();
+        let opts =
+            planeforge_mvs::Options { max_image_size: args.max_image_size, ..planeforge_mvs::Options::default() };
+        let report = crate::cmd::mvs::compute(&dense, &opts, &planeforge_mvs::Request::default(), None)?;
+        eprintln!("[5/5] {:<20} done in {:.1} s", "planeforge mvs", started.elapsed().as_secs_f64());
+        ours = Some(report);
+    }
+
     println!(
         "registered  {} of {num_images} images, {} points, {:.3} px mean reprojection error, mean track length {:.2}",
         model.images.len(),
@@ -241,16 +282,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     if want_dense {
-        println!("dense       {} (depth and normal maps in stereo/, fused.ply)", dense.display());
-    } else {
-        println!("dense       {} (undistorted images and model, no depth maps)", dense.display());
-        if args.dense {
-            println!(
-                "note        COLMAP ({}) was built without CUDA, so it cannot compute depth and normal maps \
-                 (patch-match stereo needs CUDA); stopped after the sparse model",
-                args.colmap.display()
-            );
+        println!(
+            "dense       {} (depth and normal maps in stereo/ by COLMAP's patch-match stereo, fused.ply)",
+            dense.display()
+        );
+    } else if let Some(report) = &ours {
+        println!("dense       {} (depth and normal maps in stereo/ by planeforge mvs, CPU)", dense.display());
+        for line in crate::cmd::mvs::pass_lines(report) {
+            println!("  {line}");
         }
+    } else {
+        println!(
+            "dense       {} (undistorted images and model, no depth maps; --dense computes them)",
+            dense.display()
+        );
     }
     println!("logs        {}", logs.display());
     println!("next        planeforge init PROJECT --colmap {}", dense.display());

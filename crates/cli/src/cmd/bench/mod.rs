@@ -4,6 +4,7 @@ use clap::Subcommand;
 
 mod colmap;
 mod eval;
+mod mvs;
 mod propagate;
 mod ransac;
 mod synth;
@@ -26,6 +27,8 @@ enum What {
     Eval(eval::Args),
     /// Propagation cost per target frame.
     Propagate(propagate::Args),
+    /// Multi-view stereo on the real street: time by pass, stage and scale; accuracy against LiDAR.
+    Mvs(mvs::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -35,5 +38,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Colmap(a) => colmap::run(a),
         What::Eval(a) => eval::run(a),
         What::Propagate(a) => propagate::run(a),
+        What::Mvs(a) => mvs::run(a),
     }
 }
