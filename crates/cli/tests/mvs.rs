@@ -75,6 +75,21 @@ fn maps_resume_and_fuse_in_colmap() {
             }
         }
     }
+    // Against the LiDAR (read by the checker only) on the middle frames, which have sources on both
+    // sides: the kept depths must be accurate; how much is kept is printed (see the README's table).
+    let stereo =
+        planeforge_mvs::Stereo::open(&ws, &planeforge_mvs::Options { max_image_size: Some(320), ..Default::default() })
+            .unwrap();
+    let names: Vec<String> = (64..=66).map(|k| format!("{k}.jpg")).collect();
+    let gt = pandaset().join("gt");
+    let measure = |m| planeforge_mvs::eval::evaluate(&stereo, &gt, &names, m, (3.0, 40.0)).unwrap().summary();
+    let floor = measure(planeforge_mvs::eval::Maps::SparseInterpolation);
+    let geo = measure(planeforge_mvs::eval::Maps::Dense(planeforge_colmap::MapKind::Geometric));
+    eprintln!("floor {floor:?}\ngeometric {geo:?}");
+    assert!(geo.abs_rel <= 0.05, "geometric abs_rel {:.3}", geo.abs_rel);
+    assert!(geo.within5 >= 0.85, "geometric: {:.1} % within 5 %", 100.0 * geo.within5);
+    assert!(geo.coverage >= 0.05, "geometric coverage {:.3}", geo.coverage);
+
     let cfg = std::fs::read_to_string(ws.join("stereo/fusion.cfg")).unwrap();
     assert_eq!(cfg.lines().count(), 5, "{cfg}");
 

@@ -98,12 +98,26 @@ fn range_from_env(name: &str, default: (usize, usize)) -> (usize, usize) {
         .unwrap_or(default)
 }
 
-/// Full size, frames and evaluation range from PANDASET_FRAMES / PANDASET_EVAL (default all).
+/// Full size, frames and evaluation range from PANDASET_FRAMES / PANDASET_EVAL (default all),
+/// asserting the issue's targets.
 #[test]
 #[ignore]
 fn pandaset_full() {
     let frames = range_from_env("PANDASET_FRAMES", (50, 79));
     let eval = range_from_env("PANDASET_EVAL", frames);
     let prior = std::env::var("PANDASET_PRIOR").map_or(true, |v| v != "0");
-    measure(frames, eval, &Options { planar_prior: prior, ..Options::default() });
+    let m = measure(frames, eval, &Options { planar_prior: prior, ..Options::default() });
+    // The targets of issue 12 (not all met yet: see the README).
+    let g = &m.geometric;
+    eprintln!("floor {:?}\nphotometric {:?}", m.floor, m.photometric);
+    assert!(g.abs_rel <= 0.05, "abs_rel {:.3}", g.abs_rel);
+    assert!(g.within5 >= 0.85, "{:.1} % within 5 %", 100.0 * g.within5);
+    assert!(g.completeness >= 0.70, "completeness {:.3}", g.completeness);
+    assert!(
+        g.road_coverage >= 0.70 && g.building_coverage >= 0.70,
+        "road {:.3}, building {:.3}",
+        g.road_coverage,
+        g.building_coverage
+    );
+    assert!(g.normals_counting >= 0.80, "normals within 10° on {:.3}", g.normals_counting);
 }
