@@ -1,0 +1,252 @@
+//! `batch status`: every task and the merge, from the batch folder's records, and from Slurm
+//! when the batch was submitted there (a task Slurm killed for its time or memory limit never
+//! wrote its own end).
+use crate::error::Result;
+use crate::manifest::Manifest;
+use crate::merge;
+use crate::process::{last_lines, Lock};
+use crate::slurm::{self, JobState, Submission};
+use crate::state::{self, MergeState, Status, TaskState};
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TaskView {
+    pub index: usize,
+    pub name: String,
+    /// not run, pending, running, done, up to date, needs labels, failed, ended early.
+    pub state: String,
+    /// The stages of its last run with their outcome, e.g. "propagate done, export done".
+    pub stages: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    pub log: PathBuf,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub started: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seconds: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<JobState>,
+    /// The end of the log of a failed task.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub last_lines: Vec<String>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct MergeView {
+    pub state: String,
+    pub out: PathBuf,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<MergeState>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<JobState>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SlurmInfo {
+    pub array_job: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub merge_job: Option<String>,
+    pub submitted: String,
+    /// Which commands answered: sacct, or squeue (+ the job completion log).
+    pub source: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Tally {
+    pub total: usize,
+    pub done: usize,
+    pub failed: usize,
+    pub running: usize,
+    pub waiting: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StatusReport {
+    pub manifest: PathBuf,
+    pub tasks: Vec<TaskView>,
+    pub tally: Tally,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub merge: Option<MergeView>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<SlurmInfo>,
+}
+
+/// Slurm states after which a job no longer runs.
+fn ended(state: &str) -> bool {
+    !matches!(state, "PENDING" | "RUNNING" | "COMPLETING" | "CONFIGURING" | "REQUEUED" | "RESIZING" | "SUSPENDED")
+}
+
+fn from_files(st: Option<&TaskState>, lock_held: bool) -> &'static str {
+    match st {
+        None => "not run",
+        Some(s) => match s.status {
+            Status::Running if lock_held => "running",
+            Status::Running => "ended early",
+            Status::Failed => "failed",
+            Status::Done if s.needs_labels => "needs labels",
+            Status::Done if !s.ran_anything() => "up to date",
+            Status::Done => "done",
+        },
+    }
+}
+
+/// The task's state, Slurm's word taking over where the files cannot know.
+fn combine(file: &str, st: Option<&TaskState>, job: Option<&JobState>, sub: Option<&Submission>) -> String {
+    let Some(job) = job else { return file.to_string() };
+    let older = match (st, sub) {
+        (Some(s), Some(sub)) => s.started < sub.submitted,
+        (None, _) => true,
+        _ => false,
+    };
+    match job.state.as_str() {
+        "PENDING" | "REQUEUED" | "CONFIGURING" => "pending".into(),
+        "RUNNING" | "COMPLETING" => "running".into(),
+        "COMPLETED" if older => "done (Slurm), no record".into(),
+        "COMPLETED" => file.to_string(),
+        other if ended(other) && (older || file == "running" || file == "ended early") => {
+            format!("failed (Slurm: {other})")
+        }
+        other if ended(other) => file.to_string(),
+        other => other.to_lowercase(),
+    }
+}
+
+pub fn status(manifest: &Manifest) -> Result<StatusReport> {
+    let sub = slurm::read_submission(manifest)?;
+    let (view, info) = match &sub {
+        Some(sub) => {
+            let v = slurm::query(sub);
+            let (source, note, view) = match v {
+                Ok(v) => (v.source.clone(), v.note.clone(), Some(v)),
+                Err(e) => ("none".to_string(), Some(format!("Slurm did not answer: {e}")), None),
+            };
+            (
+                view,
+                Some(SlurmInfo {
+                    array_job: sub.array_job.clone(),
+                    merge_job: sub.merge_job.clone(),
+                    submitted: state::utc(sub.submitted),
+                    source,
+                    note,
+                }),
+            )
+        }
+        None => (None, None),
+    };
+    let mut tally = Tally { total: manifest.sequences.len(), ..Tally::default() };
+    let mut tasks = Vec::new();
+    for seq in &manifest.sequences {
+        let dir = manifest.layout.task(&seq.name);
+        let st = TaskState::read(&dir.state()).unwrap_or(None);
+        let file = from_files(st.as_ref(), Lock::is_held(&dir.lock()));
+        // Slurm's array indices are positions in the manifest of the submission.
+        let job = match (&sub, &view) {
+            (Some(sub), Some(v)) if sub.names.get(seq.index) == Some(&seq.name) => {
+                v.job(&format!("{}_{}", sub.array_job, seq.index)).cloned()
+            }
+            _ => None,
+        };
+        let state_word = combine(file, st.as_ref(), job.as_ref(), sub.as_ref());
+        match state_word.as_str() {
+            "done" | "up to date" | "needs labels" => tally.done += 1,
+            "running" => tally.running += 1,
+            "not run" | "pending" => tally.waiting += 1,
+            _ => tally.failed += 1,
+        }
+        let failed = state_word.starts_with("failed") || state_word == "ended early";
+        let stages = st
+            .as_ref()
+            .map(|s| {
+                s.stages
+                    .iter()
+                    .filter(|r| seq.stages.contains(&r.stage))
+                    .map(|r| {
+                        let how = match r.status {
+                            state::StageStatus::Done if r.ran => "done",
+                            state::StageStatus::Done => "up to date",
+                            state::StageStatus::Failed => "failed",
+                            state::StageStatus::Skipped => "skipped",
+                        };
+                        format!("{} {how}", r.stage)
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default();
+        tasks.push(TaskView {
+            index: seq.index,
+            name: seq.name.clone(),
+            state: state_word,
+            stages,
+            error: st.as_ref().and_then(|s| s.error.clone()),
+            log: dir.log(),
+            started: st.as_ref().map(|s| state::utc(s.started)),
+            seconds: st.as_ref().and_then(|s| s.finished.map(|f| f.saturating_sub(s.started))),
+            slurm: job,
+            last_lines: if failed { last_lines(&dir.log(), 8) } else { Vec::new() },
+        });
+    }
+    let merge = manifest.export.as_ref().filter(|_| manifest.merges()).map(|spec| {
+        let record = MergeState::read(&merge::state_path(manifest)).unwrap_or(None);
+        let job = match (&sub, &view) {
+            (Some(sub), Some(v)) => sub.merge_job.as_deref().and_then(|m| v.job(m)).cloned(),
+            _ => None,
+        };
+        let file = match &record {
+            None => "not run",
+            Some(m) => match m.status {
+                Status::Running => "running",
+                Status::Failed => "failed",
+                Status::Done if !m.ran => "up to date",
+                Status::Done => "done",
+            },
+        };
+        let older = match (&record, &sub) {
+            (Some(m), Some(s)) => m.started < s.submitted,
+            (None, _) => true,
+            _ => false,
+        };
+        let state_word = match job.as_ref().map(|j| j.state.as_str()) {
+            Some("PENDING") => {
+                format!(
+                    "pending{}",
+                    job.as_ref().and_then(|j| j.reason.as_deref()).map(|r| format!(" ({r})")).unwrap_or_default()
+                )
+            }
+            Some("RUNNING" | "COMPLETING") => "running".into(),
+            Some(s) if s != "COMPLETED" && ended(s) && (older || file == "running") => format!("failed (Slurm: {s})"),
+            _ => file.to_string(),
+        };
+        MergeView { state: state_word, out: spec.out.clone(), record, slurm: job }
+    });
+    Ok(StatusReport { manifest: manifest.path.clone(), tasks, tally, merge, slurm: info })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(state: &str) -> JobState {
+        JobState { id: "1_0".into(), state: state.into(), reason: None, exit_code: None }
+    }
+
+    #[test]
+    fn slurm_speaks_where_the_files_cannot() {
+        let sub = Submission {
+            array_job: "1".into(),
+            merge_job: None,
+            tasks: 1,
+            names: vec!["a".into()],
+            submitted: 100,
+            task_script: "t".into(),
+            merge_script: None,
+        };
+        assert_eq!(combine("not run", None, Some(&job("PENDING")), Some(&sub)), "pending");
+        assert_eq!(combine("ended early", None, Some(&job("TIMEOUT")), Some(&sub)), "failed (Slurm: TIMEOUT)");
+        assert_eq!(combine("not run", None, None, Some(&sub)), "not run");
+        assert_eq!(combine("not run", None, Some(&job("COMPLETED")), Some(&sub)), "done (Slurm), no record");
+    }
+}
