@@ -119,15 +119,16 @@ pub fn run(manifest: &Manifest, jobs: usize, exe: &Path, progress: &dyn Progress
 
 fn spawn(manifest: &Manifest, i: usize, exe: &Path, threads: usize) -> Result<std::process::Child> {
     let log_path = manifest.layout.task(&manifest.sequences[i].name).log();
+    // The task writes its log itself; what it prints on dying (a panic, an allocation failure)
+    // is appended there too. Its summary line on standard output is for a terminal or Slurm.
     let log = process::open_log(&log_path)?;
-    let err = log.try_clone().map_err(|e| Error::io(&log_path, e))?;
     Command::new(exe)
         .args(["batch", "task"])
         .arg(&manifest.path)
         .args(["--index", &i.to_string()])
         .stdin(Stdio::null())
-        .stdout(log)
-        .stderr(err)
+        .stdout(Stdio::null())
+        .stderr(log)
         // Each task's stages share the cores with the other tasks running beside it.
         .env("RAYON_NUM_THREADS", threads.to_string())
         .spawn()

@@ -164,7 +164,10 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
                     .iter()
                     .filter(|r| seq.stages.contains(&r.stage))
                     .map(|r| {
+                        // Stages after the one that failed kept their records but did not run.
+                        let unreached = s.status == Status::Failed && s.failed_stage.is_some_and(|f| r.stage > f);
                         let how = match r.status {
+                            _ if unreached => "not reached",
                             state::StageStatus::Done if r.ran => "done",
                             state::StageStatus::Done => "up to date",
                             state::StageStatus::Failed => "failed",

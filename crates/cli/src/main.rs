@@ -47,6 +47,8 @@ enum Command {
     Predict(cmd::predict::Args),
     /// Reproducible experiments (the dissertation's re-training).
     Experiment(cmd::experiment::Args),
+    /// Many sequences from one manifest, on this machine or as a Slurm job array.
+    Batch(cmd::batch::Args),
     /// Benchmarks printing JSON lines (ransac, synth, colmap, eval, propagate).
     Bench(cmd::bench::Args),
 }
@@ -69,6 +71,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Experiment(a) => cmd::experiment::run(a),
+        Command::Batch(a) => cmd::batch::run(a),
         Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {

@@ -1,4 +1,5 @@
 //! One module per subcommand, each with its `Args` and `run`.
+pub mod batch;
 pub mod bench;
 pub mod demo;
 pub mod eval;
