@@ -31,6 +31,10 @@ command -v colmap >/dev/null 2>&1 || need_apt+=(colmap)
 command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || need_apt+=(chromium)
 # Node and npm, to install playwright-core.
 command -v npm >/dev/null 2>&1 || need_apt+=(nodejs npm)
+# Slurm and munge: the one-node cluster of `planeforge batch submit --slurm`'s test, started
+# and stopped by the test itself through scripts/slurm-local.sh (needs root, as CI runs).
+{ command -v slurmctld && command -v slurmd && command -v sbatch; } >/dev/null 2>&1 || need_apt+=(slurm-wlm)
+command -v munged >/dev/null 2>&1 || need_apt+=(munge)
 # pip, to install pycolmap (the independent cross-check reader).
 python3 -m pip --version >/dev/null 2>&1 || need_apt+=(python3-pip)
 if [ ${#need_apt[@]} -gt 0 ]; then

@@ -206,6 +206,8 @@ pub fn submit(manifest: &Manifest, opts: &SlurmOptions) -> Result<Submission> {
     let dir = manifest.layout.slurm_dir();
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let written = scripts(manifest, opts, None);
+    // Before sbatch: every record a task of this submission writes is at least this late.
+    let submitted = crate::state::now();
     let task_script = dir.join("task.sbatch");
     planeforge_core::atomic::write_atomic(&task_script, written.task.as_bytes())?;
     let array_job = parse_job_id(&slurm_command("sbatch", &["--parsable".into(), task_script.display().to_string()])?)
@@ -215,7 +217,7 @@ pub fn submit(manifest: &Manifest, opts: &SlurmOptions) -> Result<Submission> {
         merge_job: None,
         tasks: manifest.sequences.len(),
         names: manifest.sequences.iter().map(|s| s.name.clone()).collect(),
-        submitted: crate::state::now(),
+        submitted,
         task_script,
         merge_script: None,
     };

@@ -27,6 +27,8 @@ pub struct TaskView {
     pub seconds: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slurm: Option<JobState>,
+    /// The record is from a run before the Slurm submission (its stages are the old run's).
+    pub stale: bool,
     /// The end of the log of a failed task.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub last_lines: Vec<String>,
@@ -40,6 +42,8 @@ pub struct MergeView {
     pub record: Option<MergeState>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slurm: Option<JobState>,
+    /// The record is from a run before the Slurm submission.
+    pub stale: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -94,13 +98,18 @@ fn from_files(st: Option<&TaskState>, lock_held: bool) -> &'static str {
 }
 
 /// The task's state, Slurm's word taking over where the files cannot know.
-fn combine(file: &str, st: Option<&TaskState>, job: Option<&JobState>, sub: Option<&Submission>) -> String {
-    let Some(job) = job else { return file.to_string() };
-    let older = match (st, sub) {
-        (Some(s), Some(sub)) => s.started < sub.submitted,
+/// Whether a record started before the submission (None: there is no record).
+fn predates(started: Option<u64>, sub: Option<&Submission>) -> bool {
+    match (started, sub) {
+        (Some(t), Some(sub)) => t < sub.submitted,
         (None, _) => true,
         _ => false,
-    };
+    }
+}
+
+fn combine(file: &str, st: Option<&TaskState>, job: Option<&JobState>, sub: Option<&Submission>) -> String {
+    let Some(job) = job else { return file.to_string() };
+    let older = predates(st.map(|s| s.started), sub);
     match job.state.as_str() {
         "PENDING" | "REQUEUED" | "CONFIGURING" => "pending".into(),
         "RUNNING" | "COMPLETING" => "running".into(),
@@ -188,6 +197,7 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
             log: dir.log(),
             started: st.as_ref().map(|s| state::utc(s.started)),
             seconds: st.as_ref().and_then(|s| s.finished.map(|f| f.saturating_sub(s.started))),
+            stale: sub.is_some() && st.is_some() && predates(st.as_ref().map(|s| s.started), sub.as_ref()),
             slurm: job,
             last_lines: if failed { last_lines(&dir.log(), 8) } else { Vec::new() },
         });
@@ -207,11 +217,7 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
                 Status::Done => "done",
             },
         };
-        let older = match (&record, &sub) {
-            (Some(m), Some(s)) => m.started < s.submitted,
-            (None, _) => true,
-            _ => false,
-        };
+        let older = predates(record.as_ref().map(|m| m.started), sub.as_ref());
         let state_word = match job.as_ref().map(|j| j.state.as_str()) {
             Some("PENDING") => {
                 format!(
@@ -220,10 +226,13 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
                 )
             }
             Some("RUNNING" | "COMPLETING") => "running".into(),
+            // afterok can no longer hold once a task failed: Slurm cancels the merge.
+            Some("CANCELLED") if older => "cancelled by Slurm (a task of the array failed)".into(),
             Some(s) if s != "COMPLETED" && ended(s) && (older || file == "running") => format!("failed (Slurm: {s})"),
             _ => file.to_string(),
         };
-        MergeView { state: state_word, out: spec.out.clone(), record, slurm: job }
+        let stale = sub.is_some() && record.is_some() && older;
+        MergeView { state: state_word, out: spec.out.clone(), record, slurm: job, stale }
     });
     Ok(StatusReport { manifest: manifest.path.clone(), tasks, tally, merge, slurm: info })
 }

@@ -329,9 +329,10 @@ fn show_status(a: StatusArgs) -> anyhow::Result<()> {
     }
     let width = r.tasks.iter().map(|t| t.name.len()).max().unwrap_or(4);
     for task in &r.tasks {
-        let secs = task.seconds.map(|s| format!(" {s} s")).unwrap_or_default();
+        let secs = task.seconds.filter(|_| !task.stale).map(|s| format!(" {s} s")).unwrap_or_default();
         let job = task.slurm.as_ref().map(|j| format!(" [{} {}]", j.id, j.state)).unwrap_or_default();
-        println!("{:>3} {:<width$}  {:<14} {}{secs}{job}", task.index, task.name, task.state, task.stages);
+        let stages = if task.stale { "" } else { task.stages.as_str() };
+        println!("{:>3} {:<width$}  {:<14} {stages}{secs}{job}", task.index, task.name, task.state);
         if let Some(e) = &task.error {
             println!("      {e}; log {}", shown(&task.log));
         }
@@ -341,7 +342,7 @@ fn show_status(a: StatusArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = &r.merge {
         let job = m.slurm.as_ref().map(|j| format!(" [{} {}]", j.id, j.state)).unwrap_or_default();
-        let detail = match &m.record {
+        let detail = match m.record.as_ref().filter(|_| !m.stale) {
             Some(rec) if rec.status == Status::Done => format!(
                 ": {} ({})",
                 shown(&m.out),
