@@ -377,7 +377,8 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
         }
     }
     if let Some(e) = &manifest.export {
-        println!("export: {} into {} {}", e.format.name(), shown(&e.out), e.flags.join(" "));
+        let flags = if e.flags.is_empty() { String::new() } else { format!(" ({})", e.flags.join(" ")) };
+        println!("export: {} into {}{flags}", e.format.name(), shown(&e.out));
     }
     Ok(())
 }
