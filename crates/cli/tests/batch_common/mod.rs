@@ -96,7 +96,7 @@ pub fn check_export(export: &Path, expected: &[&Path]) {
         for i in 0..e.len() {
             let s = e.load(i).unwrap_or_else(|err| panic!("sample {i}: {err}"));
             assert_eq!(s.label.len(), 192 * 320);
-            assert!(s.label.iter().any(|&v| v == 1), "sample {i} has planar pixels");
+            assert!(s.label.contains(&1), "sample {i} has planar pixels");
         }
         samples += e.len();
     }
