@@ -346,7 +346,8 @@ fn planercnn_and_planeae_layouts() {
 fn mesh_has_one_patch_per_plane_and_a_frustum_per_camera() {
     use ply_rs_bw::ply::Property;
     let fx = build();
-    let p = export::project::Propagated::open(&fx.project, false).unwrap();
+    let p =
+        export::project::Propagated::open(&fx.project, &planeforge_core::project::Overrides::none(), false).unwrap();
     let (mesh, report) = export::mesh::build(
         &p,
         &export::mesh::MeshOptions { cell_m: 0.2, stride: 1, ..Default::default() },

@@ -23,7 +23,7 @@
 //! street.
 use planeforge_core::colmap::Reconstruction;
 use planeforge_core::project::{Overrides, Project, ScaleState};
-use planeforge_core::propagate::{self, FrameSource, KeyFrameLabels, Method, PropagateSettings, SceneSource};
+use planeforge_core::propagate::{self, KeyFrameLabels, Method, PropagateSettings, SceneSource};
 use planeforge_core::records::GtPlanes;
 use planeforge_core::sink::{FrameResult, Sink};
 use planeforge_core::synth::{self, NoisePreset, SynthConfig};
