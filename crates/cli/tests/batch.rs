@@ -41,7 +41,7 @@ fn three_streets_run_survive_a_broken_one_and_redo_only_what_changed() {
     assert_eq!(propagate["input"].as_str().map(str::len), Some(64), "{state}");
     assert!(propagate["command"][1] == "propagate", "{state}");
     let first = [mtimes(&s1.join("out")), mtimes(&s2.join("out")), mtimes(&s3.join("out"))];
-    assert!(first.iter().all(|m| m.len() == 20), "ten planes + ten segmentation files each");
+    assert!(first.iter().all(|m| m.len() == 21), "ten planes, ten segmentation files and the run record each");
 
     // An unchanged batch runs nothing: every task and the merge are up to date.
     let o = planeforge(&["batch", "run", m, "--jobs", "2"]);
@@ -82,7 +82,7 @@ fn three_streets_run_survive_a_broken_one_and_redo_only_what_changed() {
     assert_eq!(mtimes(&s1.join("out")), first[0], "street-1 untouched");
     assert_eq!(mtimes(&s3.join("out")), first[2], "street-3 untouched");
     let again = mtimes(&s2.join("out"));
-    assert_eq!(again.len(), 20);
+    assert_eq!(again.len(), 21);
     assert!(again.iter().all(|(p, t)| first[1].get(p).is_some_and(|t0| t > t0)), "street-2 propagated anew");
     check_export(&export, &[&s1, &s2, &s3]);
 

@@ -25,9 +25,9 @@ fn main() -> anyhow::Result<()> {
         ..SynthConfig::default()
     };
     synth::generate(&config, dir.path(), &mut |_| {})?;
-    let mut project = planeforge_web::Project::open(dir.path(), &planeforge_core::project::Overrides::none())?;
-    project.settings.propagate.ahead = 10;
-    project.settings.propagate.behind = 0;
+    let mut ten_ahead = planeforge_core::project::Overrides::none();
+    ten_ahead.set("propagate.ahead", 10).set("propagate.behind", 0);
+    let project = planeforge_web::Project::open(dir.path(), &ten_ahead)?;
     let project = std::sync::Arc::new(project);
     let seed = (w as f64 / 2.0 + 0.5, (h as f64 * 0.78).floor() + 0.5);
 
@@ -113,7 +113,7 @@ fn main() -> anyhow::Result<()> {
             maps.normals.as_ref(),
             &maps.camera,
             1.0,
-            &fresh.settings.fit,
+            &fresh.settings().fit,
         );
         let stats_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();

@@ -27,8 +27,9 @@ fn huge_polygons_are_answered_quickly_in_bounded_memory() {
     let zigzag = |n: usize| (0..n).map(move |i| [(i % 192) as f64 + 0.25, if i % 2 == 0 { 0.0 } else { 127.9 }]);
     let cases = [
         (polygon_json(zigzag(1_000_000)), 413),
-        // Within the body cap (about 600 000 vertices of short numbers) but beyond the polygon cap.
-        (polygon_json((0..600_000).map(|i| [(i % 190) as f64, (i % 120) as f64])), 422),
+        // Within the body cap (400 000 vertices of one-digit numbers, 2.4 MB) but beyond the
+        // polygon cap.
+        (polygon_json((0..400_000).map(|i| [(i % 10) as f64, (i % 7) as f64])), 422),
         // Just under the polygon cap and crossing every row at each vertex: filled in linear time.
         (polygon_json(zigzag(99_998)), 200),
     ];

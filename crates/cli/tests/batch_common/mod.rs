@@ -75,6 +75,10 @@ pub fn mtimes(dir: &Path) -> BTreeMap<PathBuf, SystemTime> {
     while let Some(d) = stack.pop() {
         for e in std::fs::read_dir(&d).unwrap() {
             let p = e.unwrap().path();
+            // Hidden entries are the output folder's lock and staging, not results.
+            if p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.')) {
+                continue;
+            }
             if p.is_dir() {
                 stack.push(p);
             } else {
