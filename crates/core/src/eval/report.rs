@@ -566,3 +566,39 @@ impl EvalReport {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recall_curve_thresholds_never_run_together() {
+        let report = EvalReport {
+            matching: Matching::default(),
+            frames: Vec::new(),
+            skipped: Vec::new(),
+            missing_prediction: Vec::new(),
+            missing_ground_truth: Vec::new(),
+        };
+        let table = report.to_table();
+        let curves = report.curves();
+        let lines: Vec<&str> = table.lines().collect();
+        let start = lines.iter().position(|l| *l == "recall curves (%)").expect("curves section");
+        let mut seen = 0;
+        for c in &curves {
+            let at =
+                lines[start..].iter().position(|l| l.starts_with(&format!("{} (", c.name))).expect(&c.name) + start;
+            let header = lines[at + 1].trim_start();
+            let values: Vec<f64> = header
+                .split_whitespace()
+                .skip(1)
+                .map(|t| t.parse::<f64>().unwrap_or_else(|_| panic!("{}: {t:?} in {header:?}", c.name)))
+                .collect();
+            let step = if c.thresholds.len() > 13 { 2 } else { 1 };
+            let want: Vec<f64> = c.thresholds.iter().step_by(step).copied().collect();
+            assert_eq!(values, want, "{}: {header:?}", c.name);
+            seen += 1;
+        }
+        assert!(seen >= 3, "{table}");
+    }
+}
