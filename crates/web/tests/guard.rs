@@ -1,7 +1,8 @@
 //! The label server as any web page the user opens can reach it: foreign Host (DNS rebinding),
 //! cross-origin "simple" requests, missing token or content type are refused and change nothing
 //! on disk; a workspace whose images.txt climbs out of images/ is refused; a broken review.json
-//! is never overwritten; a save without an edit keeps the file's version; size caps.
+//! is never overwritten; a save without an edit keeps the file's version; size caps; a client that
+//! never finishes its header is disconnected.
 mod common;
 use common::{get, raw_request, request, serve, street, token};
 use planeforge_core::labels::{LabelFile, Shape};
@@ -227,4 +228,27 @@ fn label_files_beyond_the_caps_are_refused() {
     let r = request(addr, "PUT", url, &[], &serde_json::to_vec(&planes).unwrap());
     assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
     assert!(!dir.path().join("labels/000001.json").exists());
+}
+
+#[test]
+fn a_client_that_never_finishes_its_header_is_disconnected() {
+    use std::io::{Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    street(dir.path(), 2);
+    let addr = serve(dir.path());
+    let mut slow = std::net::TcpStream::connect(addr).unwrap();
+    slow.write_all(b"GET /api/project HTTP/1.1\r\nHost: ").unwrap();
+    slow.set_read_timeout(Some(planeforge_web::HEADER_READ_TIMEOUT * 3)).unwrap();
+    let t = std::time::Instant::now();
+    let mut buf = Vec::new();
+    // The server closes the connection (end of stream or a reset), well before the read timeout.
+    let closed = match slow.read_to_end(&mut buf) {
+        Ok(_) => true,
+        Err(e) => e.kind() != std::io::ErrorKind::WouldBlock && e.kind() != std::io::ErrorKind::TimedOut,
+    };
+    let took = t.elapsed();
+    assert!(closed, "still open after {took:?}");
+    assert!(took < planeforge_web::HEADER_READ_TIMEOUT * 2, "closed after {took:?}");
+    // The server still answers others.
+    assert_eq!(get(addr, "/api/project").status, 200);
 }
