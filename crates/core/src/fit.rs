@@ -207,7 +207,7 @@ pub fn region_points(
 }
 
 /// Fits the plane of `mask` (map resolution) on one frame's maps. `scale` is metres per model
-/// unit, so metric settings apply to model-unit maps.
+/// unit, so metric settings apply to model-unit maps. The kept-fraction rule applies.
 pub fn fit_region(
     mask: &Mask,
     depth: &DepthMap,
@@ -217,11 +217,25 @@ pub fn fit_region(
     settings: &FitSettings,
 ) -> Result<RegionFit, FitFailure> {
     let pts = region_points(mask, depth, normals, camera, scale, settings);
+    fit_points(&pts, depth.width(), depth.height(), settings, true)
+}
+
+/// Fits a plane to a region's points (see [`region_points`]); `width`×`height` is the size of
+/// the inlier mask. With `kept_rule` a region keeping less than `min_kept_fraction` of its
+/// labelled area within `max_depth_m` fails (the dissertation's rule); without it the far pixels
+/// are only left out of the fit.
+pub fn fit_points(
+    pts: &RegionPoints,
+    width: usize,
+    height: usize,
+    settings: &FitSettings,
+    kept_rule: bool,
+) -> Result<RegionFit, FitFailure> {
     if pts.with_depth == 0 {
         return Err(FitFailure::NoDepth);
     }
     let kept_fraction = pts.kept_fraction(settings);
-    if kept_fraction < settings.min_kept_fraction {
+    if kept_rule && kept_fraction < settings.min_kept_fraction {
         return Err(FitFailure::TooLittleKept(kept_fraction));
     }
     if pts.points.len() < settings.min_points.max(3) {
@@ -230,10 +244,12 @@ pub fn fit_region(
     let normals = (!pts.normals.is_empty()).then_some(pts.normals.as_slice());
     let res = ransac_plane(&pts.points, Tolerance::PerPoint(&pts.tolerances), normals, &settings.ransac_params())
         .ok_or(FitFailure::Degenerate)?;
-    let mut inlier_mask = Mask::new(depth.width(), depth.height());
+    let mut inlier_mask = Mask::new(width, height);
     for &i in &res.inliers {
         let (c, r) = pts.pixels[i as usize];
-        inlier_mask.set(r as usize, c as usize, true);
+        if (c as usize) < width && (r as usize) < height {
+            inlier_mask.set(r as usize, c as usize, true);
+        }
     }
     Ok(RegionFit {
         plane_cam: res.plane,

@@ -209,16 +209,21 @@ fn debug_frames() {
                         let g = seg.get_pixel(x, y)[0] as u32 == focus + 1;
                         let pv = r.labels.get_pixel(x, y)[0];
                         let pid = ids.get(&pv).copied();
-                        if g && pid != Some(focus) && shown < 40 {
+                        let wrong = std::env::var("WRONG").is_ok();
+                        if (if wrong { !g && pid == Some(focus) } else { g && pid != Some(focus) })
+                            && shown < 40
+                            && (x + y) % 7 == 0
+                        {
                             shown += 1;
                             let ray = rays.ray(y as usize, x as usize);
                             eprintln!(
-                                "   miss ({x},{y}) z {:.2} gt {:.2} plane {:.2} pred {:?} normal {:?}",
+                                "   miss ({x},{y}) z {:.2} gt {:.2} plane {:.2} pred {:?} normal {:?} gt id {}",
                                 maps.depth.depth(y as usize, x as usize),
                                 gtd.depth(y as usize, x as usize),
                                 pl.ray_depth(&ray).unwrap_or(-1.0),
                                 pid,
-                                maps.normals.as_ref().map(|n| n.normal(y as usize, x as usize))
+                                maps.normals.as_ref().map(|n| n.normal(y as usize, x as usize)),
+                                seg.get_pixel(x, y)[0] as i64 - 1
                             );
                         }
                     }

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod claim;
 pub mod classic;
+pub mod evidence;
 pub mod extent;
 pub mod keys;
 mod lanes;

@@ -2,6 +2,7 @@
 //! region is fitted on its key frame, its polygons are lifted onto the fitted plane, and planes that
 //! are one physical plane are merged — by plane id (ids are stable across label files) and, for
 //! different ids from different key frames, by parameters and overlap.
+use super::evidence::{self, FitSource, Points};
 use super::extent::{self, basis, ExtentPart, Span};
 use super::keys::KeyFrameLabels;
 use super::moments::Moments;
@@ -11,7 +12,7 @@ use super::run::FrameMessage;
 use super::source::{FrameMaps, FrameSource};
 use super::PropagateSettings;
 use crate::error::Result;
-use crate::fit::{fit_region, FitSettings};
+use crate::fit::{fit_points, region_points, FitSettings};
 use crate::labels::raster::{labelled_planes_checked, rasterise_checked, LabelledPlane, Mask};
 use crate::plane::Plane;
 use nalgebra::Vector3;
@@ -45,6 +46,9 @@ pub struct PlaneRecord {
     /// Inlier moments (world frame) of the key-frame fits.
     pub moments: Moments,
     pub fit: KeyFit,
+    /// Where its parameters came from, and from which key frames.
+    pub source: FitSource,
+    pub source_frames: Vec<usize>,
     /// In-plane frame: origin, two directions, and the extent's bounding box in it
     /// [u_min, u_max, v_min, v_max] (metres) — the bound for growth.
     pub origin: Vector3<f64>,
@@ -200,13 +204,37 @@ impl PlaneMap {
 struct KeyPlane {
     frame: usize,
     label: LabelledPlane,
+    /// The key frame's own fit (meaningful when `fitted`).
     plane: Plane,
+    fitted: bool,
     part: ExtentPart,
     moments: Moments,
     fit: KeyFit,
     /// The region is one plane in the data (see [`PropagateSettings::min_inlier_ratio`]).
     reliable: bool,
+    /// Why the key frame's depth did not give the plane, for the message when nothing else does.
+    failure: Option<String>,
+    /// What else there is: sparse points inside the polygons and the pixels with depth (world).
+    sparse: Points,
+    depth: Points,
+    /// Labelled pixels, and those with depth beyond `max_depth_m`.
+    labelled: usize,
+    far: usize,
+    /// Camera-frame points with depth inside each hole polygon (to tell openings once the plane
+    /// is known).
+    holes: Vec<Vec<Vector3<f64>>>,
 }
+
+/// At most this many of a region's depth pixels are kept as evidence for the later fits.
+const MAX_EVIDENCE: usize = 4096;
+
+/// A plane mostly beyond `max_depth_m` is fitted from its depth up to this many times farther.
+const FAR_EVIDENCE: f64 = 3.0;
+
+/// Polygons are lifted onto their plane up to this many times `max_depth_m` from the key camera: a
+/// frame that moves towards a plane sees nearer than the limit what its key frame saw beyond it
+/// (claims stop at the limit in every frame).
+pub const LIFT_FACTOR: f64 = 3.0;
 
 fn fit_key_frame(
     source: &dyn FrameSource,
@@ -243,7 +271,13 @@ fn fit_key_frame(
     }
     let (iw, ih) = (key.file.image_width, key.file.image_height);
     let (sx, sy) = (w as f64 / iw as f64, h as f64 / ih as f64);
+    // Sparse observations are in the camera's image pixels.
+    let sparse_scale = (w as f64 / info.image_width.max(1) as f64, h as f64 / info.image_height.max(1) as f64);
+    let observations = source.sparse(key.frame);
     let world_from_cam = info.cam_from_world.inverse();
+    let centre = info.cam_from_world.center().coords;
+    let to_world = |x: &Vector3<f64>| world_from_cam.rotation * x + world_from_cam.translation;
+    let classic = settings.method == super::Method::Classic;
     let seen = CoarseDepth::new(&maps.depth, 2);
     let mut entry = KeyEntry {
         frame: key.frame,
@@ -275,12 +309,48 @@ fn fit_key_frame(
             entry.planes.push((lp, None));
             continue;
         }
-        let fitted = match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, fit) {
+        // The depth limit removes far pixels from the output, not the evidence of a plane: a plane
+        // seen mostly beyond it is fitted from all its depth (noisier, but its few near pixels may
+        // be a nearer surface's depth bled over its edge), and keeps only its near part.
+        let mut pts = region_points(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, fit);
+        let mut fit_limit = fit.max_depth_m;
+        if !classic && (pts.points.len() < fit.min_points.max(3) || 4 * pts.points.len() < pts.with_depth) {
+            fit_limit = fit.max_depth_m * FAR_EVIDENCE;
+            let far = pts.far;
+            let wide = FitSettings { max_depth_m: fit_limit, ..fit.clone() };
+            pts = region_points(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &wide);
+            pts.far = far;
+        }
+        let mut kp = KeyPlane {
+            frame: key.frame,
+            label: lp.clone(),
+            plane: Plane { n: nalgebra::Unit::new_unchecked(Vector3::z()), d: 0.0 },
+            fitted: false,
+            part: ExtentPart { key_frame: key.frame, ..ExtentPart::default() },
+            moments: Moments::new(centre),
+            fit: KeyFit { labelled: pts.labelled, ..KeyFit::default() },
+            reliable: false,
+            failure: None,
+            sparse: Points::default(),
+            depth: Points::default(),
+            labelled: pts.labelled,
+            far: pts.far,
+            holes: hole_points(&lp, (iw, ih), &maps, &rays),
+        };
+        let tol = |x: &Vector3<f64>| settings.tolerance(x.norm());
+        for x in evidence::sparse_in_mask(&observations, &mask, sparse_scale, fit.max_depth_m) {
+            kp.sparse.push(to_world(&x), tol(&x));
+        }
+        for x in pts.points.iter().step_by(pts.points.len().div_ceil(MAX_EVIDENCE).max(1)) {
+            kp.depth.push(to_world(x), tol(x));
+        }
+        let fitted = match fit_points(&pts, w, h, fit, classic) {
             Ok(f) => f,
             Err(e) => {
-                // Not fitted here; the plane may still come from key frames where it fits, and
-                // this key frame then offers it too (resolved by id after merging).
-                msgs.push(msg(format!("plane {} ({}): not fitted in this key frame: {e}", lp.plane_id, lp.class)));
+                // Not fitted from this key frame's depth; other key frames, the sparse points or
+                // the class may still give the plane (resolved by id after all key frames).
+                kp.failure = Some(e.to_string());
+                out.push(kp);
                 entry.planes.push((lp, Some(usize::MAX)));
                 continue;
             }
@@ -305,15 +375,13 @@ fn fit_key_frame(
             }
         };
         if part.regions.is_empty() {
-            msgs.push(msg(format!(
-                "plane {} ({}): its polygons lie beyond max_depth_m or behind the camera; dropped",
-                lp.plane_id, lp.class
-            )));
-            entry.planes.push((lp, None));
+            kp.failure = Some("its polygons lie beyond max_depth_m or behind the camera on its fitted plane".into());
+            out.push(kp);
+            entry.planes.push((lp, Some(usize::MAX)));
             continue;
         }
         let foot = world_from_cam.rotation * (-plane_cam.d * plane_cam.n.into_inner()) + world_from_cam.translation;
-        let samples = region_samples(&mask, &maps, &rays, fit.max_depth_m);
+        let samples = region_samples(&mask, &maps, &rays, fit_limit);
         let (plane_cam, moments, inliers) = refit::refit(&samples, &plane_cam, &world_from_cam, foot, settings);
         let plane = plane_cam.to_world(&info.cam_from_world);
         let kf = KeyFit {
@@ -323,23 +391,88 @@ fn fit_key_frame(
             inlier_ratio: if samples.is_empty() { 0.0 } else { inliers as f64 / samples.len() as f64 },
             rms_m: fitted.rms,
         };
-        let support = if kf.labelled > 0 { kf.inliers as f64 / kf.labelled as f64 } else { 0.0 };
-        let reliable = kf.inlier_ratio >= settings.min_inlier_ratio && support >= settings.min_support;
-        if !reliable {
-            msgs.push(msg(format!(
-                "plane {} ({}): only {:.0} % of its pixels with depth ({:.0} % of its labelled pixels) lie on one \
-                 plane; this key frame does not fit it",
-                lp.plane_id,
-                lp.class,
+        // Support is counted over the labelled pixels that are not known to lie beyond the limit.
+        let near_labelled = kf.labelled.saturating_sub(pts.far).max(1);
+        let support = kf.inliers as f64 / near_labelled as f64;
+        let mut reliable = kf.inlier_ratio >= settings.min_inlier_ratio && support >= settings.min_support;
+        // The sparse points inside the polygons vote too: a depth fit most of them disagree with
+        // fitted something else (depth bled over from a nearer surface, a grazing-angle smear).
+        let agree = kp.sparse.inliers(&plane).len();
+        if reliable && kp.sparse.len() >= 2 * evidence::MIN_SPARSE && 2 * agree < kp.sparse.len() {
+            reliable = false;
+            kp.failure = Some(format!(
+                "its depth gives a plane that only {agree} of the {} sparse points inside it lie on",
+                kp.sparse.len()
+            ));
+        } else if !reliable {
+            kp.failure = Some(format!(
+                "only {:.0} % of its pixels with depth ({:.0} % of its labelled pixels) lie on one plane",
                 100.0 * kf.inlier_ratio,
                 100.0 * support
-            )));
+            ));
         }
         entry.openings.insert(lp.plane_id, openings);
-        out.push(KeyPlane { frame: key.frame, label: lp.clone(), plane, part, moments, fit: kf, reliable });
+        kp.plane = plane;
+        kp.fitted = true;
+        kp.part = part;
+        kp.moments = moments;
+        kp.fit = kf;
+        kp.reliable = reliable;
+        out.push(kp);
         entry.planes.push((lp, Some(usize::MAX))); // resolved after merging
     }
     (Some((entry, out)), msgs)
+}
+
+/// The camera-frame points with depth inside each hole polygon of a labelled plane.
+fn hole_points(
+    lp: &LabelledPlane,
+    (iw, ih): (u32, u32),
+    maps: &FrameMaps,
+    rays: &super::rays::Rays,
+) -> Vec<Vec<Vector3<f64>>> {
+    let (w, h) = (maps.width(), maps.height());
+    lp.holes
+        .iter()
+        .map(|hole| {
+            let one = LabelledPlane {
+                plane_id: lp.plane_id,
+                class: String::new(),
+                regions: vec![hole.clone()],
+                holes: vec![],
+            };
+            let mask = crate::labels::raster::rasterise(&one, iw, ih, w, h);
+            let mut v = Vec::new();
+            for r in 0..h.min(mask.height) {
+                for c in 0..w.min(mask.width) {
+                    let z = maps.depth.depth(r, c) as f64;
+                    if mask.get(r, c) && z > 0.0 {
+                        v.push(rays.ray(r, c) * z);
+                    }
+                }
+            }
+            v
+        })
+        .collect()
+}
+
+/// [`hole_openings`] from the points of [`hole_points`].
+fn openings_of(holes: &[Vec<Vector3<f64>>], plane_cam: &Plane, settings: &PropagateSettings) -> Vec<bool> {
+    holes
+        .iter()
+        .map(|pts| {
+            let (mut behind, mut front) = (0usize, 0usize);
+            for x in pts {
+                let Some(zp) = plane_cam.ray_depth(&(x / x.z)) else { continue };
+                if x.z >= zp - settings.tolerance(x.z) {
+                    behind += 1;
+                } else {
+                    front += 1;
+                }
+            }
+            behind > 0 && behind >= 2 * front
+        })
+        .collect()
 }
 
 /// Which hole polygons of a labelled plane are openings in it (a window or door cut out of a
@@ -405,7 +538,7 @@ fn lift_part(
         let mut v = Vec::new();
         for p in polys {
             let scaled: Vec<[f64; 2]> = p.iter().map(|q| [q[0] * scale.0, q[1] * scale.1]).collect();
-            let lifted = extent::lift_polygon(&scaled, camera, plane_cam, max_depth)?;
+            let lifted = extent::lift_polygon(&scaled, camera, plane_cam, max_depth * LIFT_FACTOR)?;
             if lifted.len() >= 3 {
                 v.push(lifted.iter().map(|x| world_from_cam.rotation * x + world_from_cam.translation).collect());
             }
@@ -502,6 +635,7 @@ pub fn build(
     }
     let mut records: Vec<PlaneRecord> = Vec::new();
     let mut dropped: Vec<u32> = Vec::new();
+    let mut unresolved: Vec<(u32, Vec<KeyPlane>)> = Vec::new();
     for (id, group) in groups {
         // Parameters come from the key frames where the region is one plane; the others still
         // contribute their polygons to the extent.
@@ -530,11 +664,7 @@ pub fn build(
             }
         }
         let Some(first) = group.iter().find(|k| k.reliable) else {
-            messages.push(FrameMessage::general(format!(
-                "plane {id} ({}): no key frame fits it reliably; dropped",
-                group[0].label.class
-            )));
-            dropped.push(id);
+            unresolved.push((id, group));
             continue;
         };
         let mut rec = PlaneRecord {
@@ -546,6 +676,8 @@ pub fn build(
             aliases: Vec::new(),
             moments: Moments::new(first.moments.origin()),
             fit: first.fit.clone(),
+            source: FitSource::Depth,
+            source_frames: group.iter().filter(|k| k.reliable).map(|k| k.frame).collect(),
             origin: Vector3::zeros(),
             u: Vector3::zeros(),
             v: Vector3::zeros(),
@@ -570,6 +702,74 @@ pub fn build(
         }
         rec.fit = sum_fits(group.iter().filter(|k| k.reliable).map(|k| &k.fit));
         records.push(rec);
+    }
+    // 1b. Planes no key frame's depth gives: from the sparse points inside their polygons, else
+    // from their class (vertical, or parallel to the road) and the few points they have.
+    let up = road_normal(&records);
+    for (id, mut group) in unresolved {
+        let class = group[0].label.class.clone();
+        match fit_from_evidence(&group, &class, up.as_ref(), fit.seed) {
+            Some((plane, source, kf, moments)) => {
+                if source.is_prior() {
+                    messages.push(FrameMessage::general(format!(
+                        "plane {id} ({class}): {}; fitted from its class ({}) and {} point(s); check it",
+                        why_not(&group, frames),
+                        source.as_str(),
+                        kf.inliers
+                    )));
+                }
+                let mut rec = PlaneRecord {
+                    id,
+                    class: class.clone(),
+                    plane,
+                    extent: Vec::new(),
+                    key_frames: Vec::new(),
+                    aliases: Vec::new(),
+                    moments,
+                    fit: kf,
+                    source,
+                    source_frames: group.iter().map(|k| k.frame).collect(),
+                    origin: Vector3::zeros(),
+                    u: Vector3::zeros(),
+                    v: Vector3::zeros(),
+                    bounds: [0.0; 4],
+                };
+                for kp in &mut group {
+                    let pose = &frames[kp.frame].cam_from_world;
+                    let plane_cam = plane.to_cam(pose).facing_origin();
+                    let openings = openings_of(&kp.holes, &plane_cam, settings);
+                    if let Some(e) = entries.iter_mut().find(|e| e.frame == kp.frame) {
+                        let scale = (
+                            e.camera.width as f64 / e.image_width as f64,
+                            e.camera.height as f64 / e.image_height as f64,
+                        );
+                        if let Ok(part) = lift_part(
+                            &kp.label,
+                            &openings,
+                            kp.frame,
+                            scale,
+                            &e.camera,
+                            pose,
+                            &plane_cam,
+                            fit.max_depth_m,
+                        ) {
+                            rec.extent.push(part);
+                        }
+                        e.openings.insert(id, openings);
+                    }
+                    rec.key_frames.push(kp.frame);
+                }
+                records.push(rec);
+            }
+            None => {
+                messages.push(FrameMessage::general(format!(
+                    "plane {id} ({class}) cannot be fitted: {}; {}",
+                    why_not(&group, frames),
+                    what_to_do(&group, frames, fit.max_depth_m)
+                )));
+                dropped.push(id);
+            }
+        }
     }
     for e in &mut entries {
         for (lp, idx) in &mut e.planes {
@@ -638,6 +838,10 @@ pub fn build(
                 target.extent.extend(rec.extent);
                 target.key_frames.extend(rec.key_frames);
                 target.fit = sum_fits([&target.fit, &rec.fit].into_iter());
+                if target.source.is_prior() && !rec.source.is_prior() {
+                    target.source = rec.source;
+                }
+                target.source_frames.extend(rec.source_frames);
             }
         }
     }
@@ -646,7 +850,8 @@ pub fn build(
     for p in &mut planes {
         p.key_frames.sort_unstable();
         p.key_frames.dedup();
-        if let Some(fitted) = p.moments.plane() {
+        // A plane from a class prior keeps its constrained normal (its few points would give any).
+        if let Some(fitted) = p.moments.plane().filter(|_| !p.source.is_prior()) {
             // Keep the orientation of the key-frame fit.
             p.plane = if fitted.n.dot(&p.plane.n) < 0.0 { Plane { n: -fitted.n, d: -fitted.d } } else { fitted };
         }
@@ -677,6 +882,108 @@ pub fn build(
     let poses: Vec<Pose> = frames.iter().map(|f| f.cam_from_world).collect();
     relift(&mut map, &poses, fit.max_depth_m);
     (map, messages)
+}
+
+/// The world normal of the best-supported road plane (the reference of the class priors).
+fn road_normal(records: &[PlaneRecord]) -> Option<nalgebra::Unit<Vector3<f64>>> {
+    records.iter().filter(|r| r.class == "road").max_by_key(|r| r.fit.inliers).map(|r| r.plane.n)
+}
+
+/// A plane from what its key frames have besides a reliable depth fit: RANSAC over the sparse
+/// points inside its polygons when they pin a plane down; else its class prior over the sparse
+/// points and the pixels with depth. Returns the plane, where it came from, its fit statistics
+/// and the moments of its inliers.
+fn fit_from_evidence(
+    group: &[KeyPlane],
+    class: &str,
+    up: Option<&nalgebra::Unit<Vector3<f64>>>,
+    seed: u64,
+) -> Option<(Plane, FitSource, KeyFit, Moments)> {
+    let mut sparse = Points::default();
+    let mut all = Points::default();
+    for kp in group {
+        sparse.extend(&kp.sparse);
+    }
+    all.extend(&sparse);
+    for kp in group {
+        all.extend(&kp.depth);
+    }
+    let labelled: usize = group.iter().map(|k| k.labelled).sum();
+    let mut chosen = None;
+    if sparse.len() >= evidence::MIN_SPARSE {
+        if let Some(f) = evidence::fit_free(&sparse, seed) {
+            if f.inliers.len() >= evidence::MIN_SPARSE
+                && 2 * f.inliers.len() >= sparse.len()
+                && evidence::well_conditioned(&sparse, &f, 2.0)
+            {
+                chosen = Some((f.plane, FitSource::SparsePoints));
+            }
+        }
+    }
+    if chosen.is_none() {
+        let prior = evidence::class_prior(class);
+        let fitted = match (prior, up) {
+            (Some(FitSource::HorizontalPrior), Some(up)) => evidence::fit_with_normal(&all, up),
+            (Some(FitSource::VerticalPrior), Some(up)) => evidence::fit_vertical(&all, up, seed),
+            _ => None,
+        };
+        // Two points fix a vertical plane and one a horizontal one; ask for a few more.
+        if let (Some(f), Some(p)) = (fitted, prior) {
+            if f.inliers.len() >= 3 {
+                chosen = Some((f.plane, p));
+            }
+        }
+    }
+    let (plane, source) = chosen?;
+    // Statistics and moments over every point the plane explains.
+    let inliers = all.inliers(&plane);
+    let centre = inliers.iter().map(|&i| all.points[i]).sum::<Vector3<f64>>() / inliers.len().max(1) as f64;
+    let mut moments = Moments::new(centre);
+    let mut sq = 0.0;
+    for &i in &inliers {
+        let sigma = all.tolerances[i] / 3.0;
+        moments.add(&all.points[i], 1.0 / (sigma * sigma));
+        sq += plane.signed_distance(&all.points[i].into()).powi(2);
+    }
+    let kf = KeyFit {
+        labelled,
+        kept: all.len(),
+        inliers: inliers.len(),
+        inlier_ratio: inliers.len() as f64 / all.len().max(1) as f64,
+        rms_m: (sq / inliers.len().max(1) as f64).sqrt(),
+    };
+    Some((plane, source, kf, moments))
+}
+
+/// Why a plane's key frames did not fit it, in one clause.
+fn why_not(group: &[KeyPlane], frames: &[super::source::FrameInfo]) -> String {
+    let names: Vec<&str> = group.iter().map(|k| frames[k.frame].stem.as_str()).collect();
+    let depth: usize = group.iter().map(|k| k.depth.len()).sum();
+    let sparse: usize = group.iter().map(|k| k.sparse.len()).sum();
+    let reason = group.iter().find_map(|k| k.failure.clone()).unwrap_or_else(|| "no plane fits its depth".into());
+    format!(
+        "in {} {reason} ({depth} pixel(s) with depth and {sparse} sparse point(s) inside its polygons)",
+        names.join(", ")
+    )
+}
+
+/// What the user can do about a plane that cannot be fitted.
+fn what_to_do(group: &[KeyPlane], frames: &[super::source::FrameInfo], max_depth: f64) -> String {
+    let far: usize = group.iter().map(|k| k.far).sum();
+    let near: usize = group.iter().map(|k| k.depth.len()).sum();
+    let names: Vec<&str> = group.iter().map(|k| frames[k.frame].stem.as_str()).collect();
+    if far > near {
+        format!(
+            "most of its depth lies beyond max_depth_m ({max_depth} m): label it in a key frame where it is nearer, \
+             or raise fit.max_depth_m"
+        )
+    } else {
+        format!(
+            "label it in another key frame where it has depth (e.g. nearer, or seen less obliquely than in {}), or cut \
+             it into the parts that have depth",
+            names.join(", ")
+        )
+    }
 }
 
 fn sum_fits<'a>(fits: impl Iterator<Item = &'a KeyFit>) -> KeyFit {

@@ -3,6 +3,8 @@
 use crate::error::Result;
 use crate::scale::Metric;
 use crate::scene::Scene;
+use image::RgbImage;
+use nalgebra::Vector3;
 use planeforge_colmap::{Camera, DepthMap, MapKind, NormalMap, Pose};
 
 /// What propagation knows about a frame without loading its maps.
@@ -41,12 +43,32 @@ impl FrameMaps {
     }
 }
 
+/// A point of the sparse model observed in a frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SparseObservation {
+    /// Where the frame observes it: image pixel coordinates (continuous, pixel (c, r) covers
+    /// [c, c+1) × [r, r+1)) of the frame's image, not of its maps.
+    pub pixel: [f64; 2],
+    /// The point in the frame's camera, metres.
+    pub point_cam: Vector3<f64>,
+    /// How many images observe it.
+    pub track: usize,
+}
+
 pub trait FrameSource: Sync {
     /// Every frame of the sequence, in order.
     fn frames(&self) -> &[FrameInfo];
     /// Loads one frame's maps; `Ok(None)` when the frame has no depth map. `second_depth` asks for
     /// the other depth kind as well (the classic method compares them).
     fn load(&self, index: usize, second_depth: bool) -> Result<Option<FrameMaps>>;
+    /// The sparse model's points observed in a frame (none when the source has no sparse model).
+    fn sparse(&self, _index: usize) -> Vec<SparseObservation> {
+        Vec::new()
+    }
+    /// The frame's image, `Ok(None)` when the source has none.
+    fn image(&self, _index: usize) -> Result<Option<RgbImage>> {
+        Ok(None)
+    }
 }
 
 /// Frames of a [`Scene`], made metric by a [`Metric`].
@@ -103,6 +125,36 @@ impl FrameSource for SceneSource<'_> {
         };
         let camera = self.scene.camera_for_map(index, w, h);
         Ok(Some(FrameMaps { camera, depth, normals, second_depth: second }))
+    }
+
+    fn sparse(&self, index: usize) -> Vec<SparseObservation> {
+        let Some(frame) = self.scene.frames.get(index) else { return Vec::new() };
+        let Some(image) = self.scene.model.images.get(&frame.image_id) else { return Vec::new() };
+        // Metric camera coordinates are the model's camera coordinates times the scale, whatever
+        // the alignment of the world frame.
+        let s = self.metric.metres_per_unit;
+        image
+            .points2d
+            .iter()
+            .filter_map(|p| {
+                let point = self.scene.model.points3d.get(&p.point3d_id?)?;
+                let x = (frame.cam_from_world.rotation * point.xyz + frame.cam_from_world.translation) * s;
+                (x.iter().all(|v| v.is_finite()) && p.xy.iter().all(|v| v.is_finite())).then(|| SparseObservation {
+                    pixel: [p.xy.x, p.xy.y],
+                    point_cam: x,
+                    track: point.track.len(),
+                })
+            })
+            .collect()
+    }
+
+    fn image(&self, index: usize) -> Result<Option<RgbImage>> {
+        let path = self.scene.image_path(index);
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let img = image::open(&path).map_err(|e| crate::error::Error::format(&path, e.to_string()))?;
+        Ok(Some(img.to_rgb8()))
     }
 }
 
