@@ -34,6 +34,17 @@ pub struct LabelRecord {
     pub rms_m: f64,
 }
 
+/// What a key frame's answer changed in its own labels, in pixels, by reason.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KeyChanges {
+    /// Removed: farther than the depth limit.
+    pub beyond_depth_limit: u64,
+    /// Removed: the depth map sees something in front of the plane there (not cut out).
+    pub in_front_of_plane: u64,
+    /// Covered by two planes' polygons; given to the one whose depth it matches better.
+    pub overlap: u64,
+}
+
 /// Per-frame quality record written by propagation.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Quality {
@@ -60,6 +71,19 @@ pub struct Quality {
     pub review: bool,
     #[serde(default)]
     pub review_reasons: Vec<String>,
+    /// Fraction of the image claimed without depth of its own (holes in the depth map filled).
+    #[serde(default)]
+    pub filled_fraction: f64,
+    /// Per plane id: its pixels claimed without depth of their own.
+    #[serde(default)]
+    pub filled: std::collections::BTreeMap<u32, u64>,
+    /// Per plane id: where its parameters came from — "depth", "sparse points", or a class prior
+    /// ("class prior: vertical", "class prior: parallel to the road") — and from which key frames.
+    #[serde(default)]
+    pub fit_source: std::collections::BTreeMap<u32, String>,
+    /// A key frame: what its answer changed in its own labels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub key_changes: Option<KeyChanges>,
 }
 
 /// `out/planes/<stem>.json`.

@@ -91,6 +91,8 @@ impl Claims {
                 plane_cam: *plane_cam,
                 plane_world: c.record.plane,
                 coverage: (self.visible[k] > 0).then(|| (self.inside[k] as f64 / self.visible[k] as f64).min(1.0)),
+                fit_source: c.record.fit_note.clone(),
+                filled: self.filled[k] as u64,
             })
             .collect()
     }

@@ -27,6 +27,7 @@ pub mod claim;
 pub mod classic;
 pub mod evidence;
 pub mod extent;
+pub mod key_answer;
 pub mod keys;
 mod lanes;
 pub mod moments;

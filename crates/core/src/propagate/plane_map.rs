@@ -49,6 +49,8 @@ pub struct PlaneRecord {
     /// Where its parameters came from, and from which key frames.
     pub source: FitSource,
     pub source_frames: Vec<usize>,
+    /// The two in words for the records, e.g. "depth in 000010, 000020".
+    pub fit_note: String,
     /// In-plane frame: origin, two directions, and the extent's bounding box in it
     /// [u_min, u_max, v_min, v_max] (metres) — the bound for growth.
     pub origin: Vector3<f64>,
@@ -678,6 +680,7 @@ pub fn build(
             fit: first.fit.clone(),
             source: FitSource::Depth,
             source_frames: group.iter().filter(|k| k.reliable).map(|k| k.frame).collect(),
+            fit_note: String::new(),
             origin: Vector3::zeros(),
             u: Vector3::zeros(),
             v: Vector3::zeros(),
@@ -729,6 +732,7 @@ pub fn build(
                     fit: kf,
                     source,
                     source_frames: group.iter().map(|k| k.frame).collect(),
+                    fit_note: String::new(),
                     origin: Vector3::zeros(),
                     u: Vector3::zeros(),
                     v: Vector3::zeros(),
@@ -850,6 +854,10 @@ pub fn build(
     for p in &mut planes {
         p.key_frames.sort_unstable();
         p.key_frames.dedup();
+        p.source_frames.sort_unstable();
+        p.source_frames.dedup();
+        let stems: Vec<&str> = p.source_frames.iter().map(|&k| frames[k].stem.as_str()).collect();
+        p.fit_note = format!("{} in {}", p.source.as_str(), stems.join(", "));
         // A plane from a class prior keeps its constrained normal (its few points would give any).
         if let Some(fitted) = p.moments.plane().filter(|_| !p.source.is_prior()) {
             // Keep the orientation of the key-frame fit.

@@ -20,6 +20,10 @@ pub struct Answer {
     pub plane_world: Plane,
     /// Claimed pixels over predicted visible pixels, when the method predicts visibility.
     pub coverage: Option<f64>,
+    /// Where the plane's parameters came from (empty: not known).
+    pub fit_source: String,
+    /// Pixels claimed without depth of their own.
+    pub filled: u64,
 }
 
 /// Where a frame's answer came from.
@@ -184,11 +188,21 @@ pub fn frame_result(
         t
     });
     let mut coverage = BTreeMap::new();
-    for a in answers {
+    let (mut filled, mut fit_source) = (BTreeMap::new(), BTreeMap::new());
+    for (i, a) in answers.iter().enumerate() {
         if let Some(c) = a.coverage {
             coverage.insert(a.plane_id, c);
         }
+        if acc[i].pixels > 0 {
+            if a.filled > 0 {
+                filled.insert(a.plane_id, a.filled);
+            }
+            if !a.fit_source.is_empty() {
+                fit_source.insert(a.plane_id, a.fit_source.clone());
+            }
+        }
     }
+    let filled_total: u64 = filled.values().sum();
     let mean_res = if total.with_depth > 0 { total.abs_res / total.with_depth as f64 } else { 0.0 };
     let mean_depth = if total.with_depth > 0 { total.depth_sum / total.with_depth as f64 } else { 0.0 };
     let mut reasons = Vec::new();
@@ -217,6 +231,10 @@ pub fn frame_result(
         coverage,
         review: !reasons.is_empty(),
         review_reasons: reasons,
+        filled_fraction: if w * h > 0 { filled_total as f64 / (w * h) as f64 } else { 0.0 },
+        filled,
+        fit_source,
+        key_changes: None,
     };
     let p = &info.cam_from_world;
     let q = p.qvec();

@@ -2,6 +2,7 @@
 //! frames (rayon; each frame's maps are loaded, used and dropped), results into a sink.
 use super::claim::{self, Candidate};
 use super::classic::{self, KeyRegion};
+use super::key_answer;
 use super::keys::KeyFrameLabels;
 use super::moments::Moments;
 use super::plane_map::{self, angle_deg, KeyEntry, PlaneMap};
@@ -369,8 +370,7 @@ fn claim_answer(
     Ok(Some(frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, provenance(source, plan), settings)))
 }
 
-/// A key frame answers with its own labels: each surviving plane's rasterised polygons, minus
-/// pixels beyond `max_depth`; where two planes' polygons overlap, the nearer plane (by residual).
+/// A key frame answers with its own labels (see [`key_answer`]).
 fn key_frame_answer(
     source: &dyn FrameSource,
     map: &PlaneMap,
@@ -384,10 +384,9 @@ fn key_frame_answer(
     let Some(maps) = load_maps(source, plan.frame, false, settings)? else { return Ok(None) };
     let r = rays.get(&maps.camera)?;
     let (w, h) = (maps.width(), maps.height());
-    let mut labels = vec![0u8; w * h];
-    let mut best = vec![f64::INFINITY; w * h];
     let mut answers: Vec<Answer> = Vec::new();
     let mut slot: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut masks = Vec::new();
     for (lp, idx) in &key.planes {
         let Some(idx) = *idx else { continue };
         let rec = &map.planes[idx];
@@ -399,36 +398,21 @@ fn key_frame_answer(
                 plane_cam,
                 plane_world: rec.plane,
                 coverage: None,
+                fit_source: rec.fit_note.clone(),
+                filled: 0,
             });
             answers.len() - 1
         });
-        if k >= 255 {
-            continue;
-        }
-        let mask = rasterise(lp, key.image_width, key.image_height, w, h);
-        for row in 0..h {
-            for col in 0..w {
-                if !mask.get(row, col) {
-                    continue;
-                }
-                let z = maps.depth.depth(row, col) as f64;
-                if z > fit.max_depth_m {
-                    continue;
-                }
-                let res = if z > 0.0 {
-                    plane_cam.ray_depth(&r.ray(row, col)).map_or(f64::MAX, |zp| (z - zp).abs())
-                } else {
-                    f64::MAX
-                };
-                let i = row * w + col;
-                if labels[i] == 0 || res < best[i] {
-                    labels[i] = (k + 1) as u8;
-                    best[i] = res;
-                }
-            }
-        }
+        masks.push((rasterise(lp, key.image_width, key.image_height, w, h), plane_cam, k));
     }
-    Ok(Some(frame_result(plan.frame, info, &maps, &r, &labels, &answers, provenance(source, plan), settings)))
+    let regions: Vec<key_answer::KeyRegion<'_>> = masks
+        .iter()
+        .map(|(mask, plane_cam, k)| key_answer::KeyRegion { mask, plane_cam: *plane_cam, answer: *k })
+        .collect();
+    let (labels, changes) = key_answer::answer(&regions, &maps, &r, settings, fit.max_depth_m);
+    let mut result = frame_result(plan.frame, info, &maps, &r, &labels, &answers, provenance(source, plan), settings);
+    result.planes.quality.key_changes = Some(changes);
+    Ok(Some(result))
 }
 
 /// A key frame's regions for the classic method.
@@ -530,6 +514,8 @@ fn classic_answer(
                 plane_cam: p.plane_cam,
                 plane_world: p.plane_cam.to_world(&world_from_cam),
                 coverage: (p.moved > 0).then(|| (p.mask.count() as f64 / p.moved as f64).min(1.0)),
+                fit_source: rec.fit_note.clone(),
+                filled: 0,
             }
         })
         .collect();
