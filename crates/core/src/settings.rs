@@ -417,6 +417,9 @@ fn key_doc(table: &str, key: &str) -> Option<&'static str> {
             "Planes of different key frames merge when normals differ by at most this (degrees)."
         }
         ("propagate", "merge_min_overlap") => "Smallest extent overlap (fraction of the smaller) for that merge.",
+        ("propagate", "class_prior_max_deg") => {
+            "A key-frame fit this far (degrees) from its class (facades vertical, sidewalks parallel to the road) is not used; 0 = off."
+        }
         ("propagate", "near_m") => "Near clipping distance for projecting extents, metres.",
         ("propagate", "review_residual_m") => {
             "Review a frame when its mean plane-vs-map depth residual exceeds this (m) ..."

@@ -184,9 +184,25 @@ pub fn fit_with_normal(points: &Points, n: &Unit<Vector3<f64>>) -> Option<PointF
     Some(PointFit { rms: rms(points, &inliers, &plane), plane, inliers })
 }
 
+/// Cameras a plane must not be seen edge-on from: (centre, typical distance of the plane's points).
+pub type Viewpoints = [(Vector3<f64>, f64)];
+
+/// Whether `plane` passes closer to one of `views` than `min_incidence` times the distance of
+/// the points seen from it (the viewing rays nearly lie in it: depth noise along them fits it).
+pub fn edge_on(plane: &Plane, views: &Viewpoints, min_incidence: f64) -> bool {
+    views.iter().any(|(c, range)| *range > 0.0 && plane.signed_distance(&(*c).into()).abs() < min_incidence * range)
+}
+
 /// A vertical plane (normal perpendicular to `up`) through the points: a line through their
-/// projections onto the ground, by two-point consensus, refitted on its inliers.
-pub fn fit_vertical(points: &Points, up: &Unit<Vector3<f64>>, seed: u64) -> Option<PointFit> {
+/// projections onto the ground, by two-point consensus (skipping planes seen edge-on from
+/// `views`), refitted on its inliers.
+pub fn fit_vertical(
+    points: &Points,
+    up: &Unit<Vector3<f64>>,
+    views: &Viewpoints,
+    min_incidence: f64,
+    seed: u64,
+) -> Option<PointFit> {
     let n = points.len();
     if n < 2 {
         return None;
@@ -219,6 +235,9 @@ pub fn fit_vertical(points: &Points, up: &Unit<Vector3<f64>>, seed: u64) -> Opti
         }
         let m = Vector2::new(-d.y, d.x).normalize();
         let Some(p) = plane_of(m, q[i]) else { continue };
+        if edge_on(&p, views, min_incidence) {
+            continue;
+        }
         let count = points.inliers(&p).len();
         if best.as_ref().is_none_or(|b| count > b.0) {
             best = Some((count, p));
@@ -287,7 +306,7 @@ mod tests {
         p.push(Vector3::new(6.0, -2.0, 8.0), 0.2);
         p.push(Vector3::new(6.1, 0.5, 20.0), 0.4);
         p.push(Vector3::new(0.0, 1.0, 3.0), 0.1); // an outlier on the road
-        let fit = fit_vertical(&p, &up, 0).expect("vertical fit");
+        let fit = fit_vertical(&p, &up, &[], 0.01, 0).expect("vertical fit");
         let err = fit.plane.n.dot(&Vector3::x()).abs().acos().to_degrees();
         assert!(err < 1.0, "normal off by {err}°");
         assert_eq!(fit.inliers, vec![0, 1]);

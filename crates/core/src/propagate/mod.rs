@@ -130,6 +130,11 @@ pub struct PropagateSettings {
     pub merge_min_overlap: f64,
     /// Near clipping distance for projecting extents, metres. Default 0.1.
     pub near_m: f64,
+    /// A key-frame fit further than this (degrees) from what its class implies — vertical for
+    /// facades, walls, kerbs, doors and windows; parallel to the road for sidewalks and roads — does
+    /// not set the plane's parameters (it fitted something else's depth); the plane then comes from
+    /// other key frames, the sparse points or the class itself. 0 = off. Default 20.
+    pub class_prior_max_deg: f64,
     /// Review a frame when its mean |plane depth − map depth| exceeds
     /// review_residual_m + review_rel · (mean depth of its planar pixels). Default 0.1 m.
     pub review_residual_m: f64,
@@ -172,6 +177,7 @@ impl Default for PropagateSettings {
             merge_max_deg: 3.0,
             merge_min_overlap: 0.1,
             near_m: 0.1,
+            class_prior_max_deg: 20.0,
             review_residual_m: 0.1,
             review_rel: 0.01,
             review_min_coverage: 0.5,
@@ -221,6 +227,9 @@ impl PropagateSettings {
         }
         if !(0.0..=1.0).contains(&self.min_inlier_ratio) || !(0.0..=1.0).contains(&self.min_support) {
             return bad("min_inlier_ratio and min_support must be in [0, 1]");
+        }
+        if !(self.class_prior_max_deg >= 0.0 && self.class_prior_max_deg <= 90.0) {
+            return bad("class_prior_max_deg must be in [0, 90]");
         }
         if self.refine_stride == 0 {
             return bad("refine_stride must be ≥ 1");

@@ -230,6 +230,10 @@ struct KeyPlane {
 /// At most this many of a region's depth pixels are kept as evidence for the later fits.
 const MAX_EVIDENCE: usize = 4096;
 
+/// A fitted plane whose distance from the camera is less than this fraction of the distance of
+/// its points is seen edge-on (within 0.6° of grazing): a degenerate fit.
+const MIN_INCIDENCE: f64 = 0.01;
+
 /// A plane mostly beyond `max_depth_m` is fitted from its depth up to this many times farther.
 const FAR_EVIDENCE: f64 = 3.0;
 
@@ -397,10 +401,20 @@ fn fit_key_frame(
         let near_labelled = kf.labelled.saturating_sub(pts.far).max(1);
         let support = kf.inliers as f64 / near_labelled as f64;
         let mut reliable = kf.inlier_ratio >= settings.min_inlier_ratio && support >= settings.min_support;
+        // A plane (nearly) through the camera contains the viewing rays: noisy depth along a far
+        // region's rays fits it whatever the surface is. A labelled area is not seen edge-on.
+        let range = moments.centroid().map_or(0.0, |c| (c - centre).norm());
+        let edge_on = range > 0.0 && plane_cam.d.abs() < MIN_INCIDENCE * range;
         // The sparse points inside the polygons vote too: a depth fit most of them disagree with
         // fitted something else (depth bled over from a nearer surface, a grazing-angle smear).
         let agree = kp.sparse.inliers(&plane).len();
-        if reliable && kp.sparse.len() >= 2 * evidence::MIN_SPARSE && 2 * agree < kp.sparse.len() {
+        if reliable && edge_on {
+            reliable = false;
+            kp.failure = Some(format!(
+                "its depth gives a plane seen edge-on ({:.2} m from the camera at {range:.0} m): noise along its rays",
+                plane_cam.d.abs()
+            ));
+        } else if reliable && kp.sparse.len() >= 2 * evidence::MIN_SPARSE && 2 * agree < kp.sparse.len() {
             reliable = false;
             kp.failure = Some(format!(
                 "its depth gives a plane that only {agree} of the {} sparse points inside it lie on",
@@ -621,7 +635,7 @@ pub fn build(
     let results: Vec<_> = keys.par_iter().map(|k| fit_key_frame(source, k, fit, settings, rays)).collect();
     let mut messages = Vec::new();
     let mut entries = Vec::new();
-    let mut key_planes = Vec::new();
+    let mut key_planes: Vec<KeyPlane> = Vec::new();
     for (r, m) in results {
         messages.extend(m);
         if let Some((e, p)) = r {
@@ -630,6 +644,28 @@ pub fn build(
         }
     }
     let frames = source.frames();
+    // 0. A fit its class rules out (a "facade" leaning 50°, a "sidewalk" facing the camera: depth
+    // from something else) does not set the plane's parameters.
+    if settings.class_prior_max_deg > 0.0 {
+        let road = key_planes.iter().filter(|k| k.reliable && k.label.class == "road").max_by_key(|k| k.fit.inliers);
+        if let Some(up) = road.map(|k| k.plane.n) {
+            for kp in key_planes.iter_mut().filter(|k| k.reliable) {
+                let Some(prior) = evidence::class_prior(&kp.label.class) else { continue };
+                let tilt = kp.plane.n.dot(&up).abs().min(1.0).acos().to_degrees();
+                let (off, what) = match prior {
+                    FitSource::HorizontalPrior => (tilt, "the road"),
+                    _ => (90.0 - tilt, "vertical"),
+                };
+                if off > settings.class_prior_max_deg {
+                    kp.reliable = false;
+                    kp.failure = Some(format!(
+                        "its depth gives a plane {off:.0}° off {what}, which a {} is not",
+                        kp.label.class
+                    ));
+                }
+            }
+        }
+    }
     // 1. Same id → same plane.
     let mut groups: BTreeMap<u32, Vec<KeyPlane>> = BTreeMap::new();
     for kp in key_planes {
@@ -711,7 +747,16 @@ pub fn build(
     let up = road_normal(&records);
     for (id, mut group) in unresolved {
         let class = group[0].label.class.clone();
-        match fit_from_evidence(&group, &class, up.as_ref(), fit.seed) {
+        // Each key camera with the median distance of the points it gave.
+        let views: Vec<(Vector3<f64>, f64)> = group
+            .iter()
+            .map(|k| {
+                let c = frames[k.frame].cam_from_world.center().coords;
+                let mut d: Vec<f64> = k.sparse.points.iter().chain(&k.depth.points).map(|x| (x - c).norm()).collect();
+                (c, median_of(&mut d))
+            })
+            .collect();
+        match fit_from_evidence(&group, &class, up.as_ref(), &views, fit.seed) {
             Some((plane, source, kf, moments)) => {
                 if source.is_prior() {
                     messages.push(FrameMessage::general(format!(
@@ -905,6 +950,7 @@ fn fit_from_evidence(
     group: &[KeyPlane],
     class: &str,
     up: Option<&nalgebra::Unit<Vector3<f64>>>,
+    views: &evidence::Viewpoints,
     seed: u64,
 ) -> Option<(Plane, FitSource, KeyFit, Moments)> {
     let mut sparse = Points::default();
@@ -923,6 +969,7 @@ fn fit_from_evidence(
             if f.inliers.len() >= evidence::MIN_SPARSE
                 && 2 * f.inliers.len() >= sparse.len()
                 && evidence::well_conditioned(&sparse, &f, 2.0)
+                && !evidence::edge_on(&f.plane, views, MIN_INCIDENCE)
             {
                 chosen = Some((f.plane, FitSource::SparsePoints));
             }
@@ -932,12 +979,12 @@ fn fit_from_evidence(
         let prior = evidence::class_prior(class);
         let fitted = match (prior, up) {
             (Some(FitSource::HorizontalPrior), Some(up)) => evidence::fit_with_normal(&all, up),
-            (Some(FitSource::VerticalPrior), Some(up)) => evidence::fit_vertical(&all, up, seed),
+            (Some(FitSource::VerticalPrior), Some(up)) => evidence::fit_vertical(&all, up, views, MIN_INCIDENCE, seed),
             _ => None,
         };
         // Two points fix a vertical plane and one a horizontal one; ask for a few more.
         if let (Some(f), Some(p)) = (fitted, prior) {
-            if f.inliers.len() >= 3 {
+            if f.inliers.len() >= 3 && !evidence::edge_on(&f.plane, views, MIN_INCIDENCE) {
                 chosen = Some((f.plane, p));
             }
         }
@@ -961,6 +1008,16 @@ fn fit_from_evidence(
         rms_m: (sq / inliers.len().max(1) as f64).sqrt(),
     };
     Some((plane, source, kf, moments))
+}
+
+/// The median of `v` (0 when empty).
+fn median_of(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, f64::total_cmp);
+    v[mid]
 }
 
 /// Why a plane's key frames did not fit it, in one clause.
