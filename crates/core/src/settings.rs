@@ -406,6 +406,10 @@ fn key_doc(table: &str, key: &str) -> Option<&'static str> {
         }
         ("propagate", "normals_from_depth") => "Estimate normals from depth when the workspace has no normal maps.",
         ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
+        ("propagate", "fill_colour_max") => {
+            "Holes in the depth are judged by the image: largest colour step (8-bit) a fill crosses; 0 = depth alone."
+        }
+        ("propagate", "fill_run_px") => "Growth into holes stops this many pixels from the nearest pixel with depth.",
         ("propagate", "fatten_px") => {
             "Depth maps bleed an occluder's depth this many pixels over the background; that band goes back to the plane behind."
         }

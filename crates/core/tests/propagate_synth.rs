@@ -22,7 +22,7 @@ mod street_eval;
 use planeforge_core::propagate::{KeyFrameLabels, Method, PropagateSettings};
 use planeforge_core::synth::NoisePreset;
 use std::path::Path;
-use street_eval::{evaluate, make_street, open, run, tables, Stats, BINS};
+use street_eval::{evaluate, make_street, open, open_with, run, tables, Stats, BINS};
 
 /// Keys every 30th frame, window ±15: every frame's planes come from one key frame up to 15 away.
 fn reach_keys(keys: &[KeyFrameLabels]) -> Vec<KeyFrameLabels> {
@@ -42,7 +42,9 @@ fn measure(dir: &Path, min_area: usize) -> Vec<Measured> {
 }
 
 fn measure_methods(dir: &Path, min_area: usize, methods: &[Method]) -> Vec<Measured> {
-    let p = open(dir);
+    let set = std::env::var("SET").unwrap_or_default();
+    let assignments: Vec<&str> = set.split(',').filter(|a| !a.is_empty()).collect();
+    let p = open_with(dir, &assignments);
     assert!(p.label_notes.is_empty(), "{:?}", p.label_notes);
     let max_depth = p.settings.fit.max_depth_m as f32;
     let mut out = Vec::new();

@@ -20,6 +20,7 @@
 //! Coverage of a plane is its claimed pixels over its predicted visible area: the pixels where it
 //! is the nearest extent along the ray and nothing seen in the depth map is in front of it.
 use super::extent::{self, Span};
+use super::holes;
 use super::lanes::{f32s, put_f32s, put_u32s, u32s};
 use super::moments::Moments;
 use super::plane_map::{KeyEntry, PlaneMap, PlaneRecord};
@@ -29,6 +30,7 @@ use super::source::FrameMaps;
 use super::PropagateSettings;
 use crate::error::Result;
 use crate::plane::Plane;
+use image::RgbImage;
 use nalgebra::{Matrix3, Vector3};
 use planeforge_colmap::{CameraModel, Pose};
 use std::cell::Cell;
@@ -72,6 +74,8 @@ pub struct Claims {
     pub inside: Vec<usize>,
     pub filled: Vec<usize>,
     pub grown: Vec<usize>,
+    /// Per candidate: of `grown`, the pixels without depth reached across small colour steps.
+    pub hole_grown: Vec<usize>,
     pub visible: Vec<usize>,
     /// Per candidate: the plane in the target camera frame.
     pub planes_cam: Vec<Plane>,
@@ -92,23 +96,23 @@ impl Claims {
                 plane_world: c.record.plane,
                 coverage: (self.visible[k] > 0).then(|| (self.inside[k] as f64 / self.visible[k] as f64).min(1.0)),
                 fit_source: c.record.fit_note.clone(),
-                filled: self.filled[k] as u64,
+                filled: (self.filled[k] + self.hole_grown[k]) as u64,
             })
             .collect()
     }
 }
 
 /// Candidate planes in the target camera, with what the per-pixel tests need in f32.
-struct Prepared<'a> {
+pub(super) struct Prepared<'a> {
     plane: Plane,
-    n: [f32; 3],
-    d: f32,
+    pub(super) n: [f32; 3],
+    pub(super) d: f32,
     spans: Vec<Span>,
     /// In-plane frame in the camera: origin and directions, and the growth bounds.
-    o: Vector3<f64>,
-    u: Vector3<f64>,
-    v: Vector3<f64>,
-    bounds: [f64; 4],
+    pub(super) o: Vector3<f64>,
+    pub(super) u: Vector3<f64>,
+    pub(super) v: Vector3<f64>,
+    pub(super) bounds: [f64; 4],
     views: Vec<KeyView<'a>>,
     /// The plane's id and aliases.
     ids: Vec<u32>,
@@ -252,6 +256,9 @@ struct Scratch {
     across: Vec<bool>,
     filled: Vec<u32>,
     open: Vec<u32>,
+    bare: Vec<u32>,
+    state: Vec<u8>,
+    rgb: Vec<u8>,
 }
 
 thread_local! {
@@ -277,6 +284,7 @@ impl RowRuns {
         out: &mut Claims,
         filled: &mut Vec<u32>,
         open: &mut Vec<u32>,
+        bare: &mut Vec<u32>,
         i: usize,
         z: f32,
         near: f32,
@@ -307,6 +315,8 @@ impl RowRuns {
             }
         } else if z > 0.0 {
             open.push(i as u32);
+        } else {
+            bare.push(i as u32);
         }
     }
 
@@ -468,6 +478,7 @@ pub fn claim_frame(
     cands: &[Candidate<'_>],
     settings: &PropagateSettings,
     max_depth: f64,
+    image: Option<&RgbImage>,
 ) -> Result<Claims> {
     let prepared = prepare(cands, pose, maps, settings)?;
     let (w, h) = (maps.width(), maps.height());
@@ -479,6 +490,7 @@ pub fn claim_frame(
         inside: vec![0; k],
         filled: vec![0; k],
         grown: vec![0; k],
+        hole_grown: vec![0; k],
         visible: vec![0; k],
         planes_cam: prepared.iter().take(k).map(|p| p.plane).collect(),
     };
@@ -496,13 +508,14 @@ pub fn claim_frame(
     let mut near = vec![f32::INFINITY; w];
     let mut near_lab = vec![0u32; w];
     let mut scratch = SCRATCH.with(Cell::take);
-    let Scratch { ext, refused, near_claim, across, filled, open } = &mut scratch;
+    let Scratch { ext, refused, near_claim, across, filled, open, bare, state, rgb } = &mut scratch;
     // The nearest extent at each pixel (0 = none), for the fattening correction.
     zeroed(ext, w * h);
     // Pixels claimed without depth (hole filling), and pixels with depth left unclaimed: the
     // later steps look only at these, in ascending order.
     filled.clear();
     open.clear();
+    bare.clear();
 
     for r in 0..h {
         let (xs, ys) = rays.row(r);
@@ -537,7 +550,9 @@ pub fn claim_frame(
             cursor[j] = s;
         }
         if !touched {
-            open.extend((0..w).filter(|&c| drow[c] > 0.0).map(|c| (r * w + c) as u32));
+            for (c, &z) in drow.iter().enumerate() {
+                if z > 0.0 { &mut *open } else { &mut *bare }.push((r * w + c) as u32);
+            }
             continue;
         }
         // Runs of one label are counted in locals: counting each pixel straight into its label's
@@ -551,7 +566,19 @@ pub fn claim_frame(
             let bl = u32s(&best_lab, c);
             if !(nl.simd_eq(u32x8::splat(runs.vis_lab)).all() && bl.simd_eq(u32x8::splat(runs.in_lab)).all()) {
                 for k in c..c + 8 {
-                    runs.pixel(&mut out, filled, open, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
+                    runs.pixel(
+                        &mut out,
+                        filled,
+                        open,
+                        bare,
+                        r * w + k,
+                        drow[k],
+                        near[k],
+                        near_lab[k],
+                        best_lab[k],
+                        rel,
+                        abs,
+                    );
                 }
                 c += 8;
                 continue;
@@ -564,22 +591,26 @@ pub fn claim_frame(
                 runs.vis_n += visible.to_bitmask().count_ones() as usize;
             }
             let has = has_depth.to_bitmask();
-            let (mut listed, list) = if runs.in_lab != 0 {
+            let base = (r * w + c) as u32;
+            let push = |mut listed: u32, list: &mut Vec<u32>| {
+                while listed != 0 {
+                    list.push(base + listed.trailing_zeros());
+                    listed &= listed - 1;
+                }
+            };
+            if runs.in_lab != 0 {
                 runs.in_n += 8;
                 // Claimed without depth.
-                (!has & 0xff, &mut *filled)
+                push(!has & 0xff, filled);
             } else {
-                // Unclaimed with depth.
-                (has, &mut *open)
-            };
-            while listed != 0 {
-                list.push((r * w + c) as u32 + listed.trailing_zeros());
-                listed &= listed - 1;
+                // Unclaimed with depth, and without.
+                push(has, open);
+                push(!has & 0xff, bare);
             }
             c += 8;
         }
         for k in c..w {
-            runs.pixel(&mut out, filled, open, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
+            runs.pixel(&mut out, filled, open, bare, r * w + k, drow[k], near[k], near_lab[k], best_lab[k], rel, abs);
         }
         runs.flush(&mut out);
         for (dst, &l) in out.labels[r * w..(r + 1) * w].iter_mut().zip(&best_lab) {
@@ -593,11 +624,26 @@ pub fn claim_frame(
         near_lab.fill(0);
         near.fill(f32::INFINITY);
     }
+    // The image at the maps' size, when there is one and the colour tests are on.
+    let colours = match image {
+        Some(img) if settings.fill_colour_max > 0.0 => {
+            if (img.width() as usize, img.height() as usize) == (w, h) {
+                Some(holes::Colours { rgb: img.as_raw() })
+            } else {
+                let small = image::imageops::resize(img, w as u32, h as u32, image::imageops::FilterType::Triangle);
+                rgb.clear();
+                rgb.extend_from_slice(small.as_raw());
+                Some(holes::Colours { rgb })
+            }
+        }
+        _ => None,
+    };
     if fill {
+        holes::check_filled(&mut out, filled, &prepared[..k], maps, rays, settings, colours.as_ref(), state);
         unfill_occluded(&mut out, filled, &prepared[..k], maps, rays, settings);
     }
     if settings.grow {
-        grow(&mut out, ext, open, refused, &prepared[..k], maps, rays, normals, settings, zmax);
+        grow(&mut out, ext, open, bare, colours.as_ref(), refused, &prepared[..k], maps, rays, normals, settings, zmax);
     }
     unfatten(&mut out, ext, open, &prepared[..k], maps, rays, settings);
     if settings.fatten_px > 0 {
@@ -888,6 +934,7 @@ fn unfill_occluded(
             && r + look < h
             && c >= look
             && c + 7 + look < w
+            && out.labels[i] != 0
             && out.labels[i..i + 8].iter().all(|&l| l == out.labels[i])
         {
             let (xs, ys) = rays.row(r);
@@ -963,6 +1010,8 @@ fn grow(
     out: &mut Claims,
     ext: &[u8],
     open: &[u32],
+    bare: &[u32],
+    colours: Option<&holes::Colours<'_>>,
     refused: &mut Vec<u8>,
     prepared: &[Prepared<'_>],
     maps: &FrameMaps,
@@ -1013,25 +1062,49 @@ fn grow(
         }
         Some(res / tol)
     };
-    // A key frame of plane `k` saw pixel `i`'s point and labelled it as another plane: not ours.
+    // A key frame of plane `k` saw pixel `i`'s point (at its depth, or the plane's where it has
+    // none) and labelled it as another plane: not ours.
     let seen_as_other = |i: usize, k: usize| -> bool {
         if ext[i] as usize == k + 1 {
             return false;
         }
         let (r, c) = row_col(i, w);
         let (xs, ys) = rays.row(r);
-        let xt = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * depth[i] as f64;
         let p = &prepared[k];
+        let z = if depth[i] > 0.0 { depth[i] } else { holes::plane_depth(p, rays, i, w).unwrap_or(0.0) };
+        let xt = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * z as f64;
         p.views.iter().any(|v| v.saw_as_other(&xt, &p.ids, settings))
+    };
+    // Steps into pixels without depth (see `holes`): their cost, and how many such steps in a row
+    // led there.
+    let tau = settings.fill_colour_max.clamp(0.0, 255.0) as u8;
+    let max_run = settings.fill_run_px.min(255) as u8;
+    let holes_on = colours.is_some() && tau > 0 && max_run > 0;
+    let hole = |labels: &[u8], i: usize, lab: u8, from: usize| -> Option<f32> {
+        let col = colours?;
+        holes::hole_cost(labels, ext, prepared, rays, col, tau, zmax, w, i, lab, from)
     };
     // Per pixel: the label whose step was refused there (0 = none).
     zeroed(refused, w * h);
-    // Min-heap of (cost, pixel, label) packed into one integer, which orders them in that order
-    // with one comparison; costs are in [0, 1], so their bits order like the values.
-    let pack = |cost: f32, pixel: usize, lab: u8| -> u128 {
-        (cost.to_bits() as u128) << 64 | (pixel as u128) << 8 | lab as u128
+    // Min-heap of (cost, run, pixel, label) packed into one integer, which orders them by cost
+    // with one comparison; costs are in [0, 2], so their bits order like the values.
+    let pack = |cost: f32, run: u8, pixel: usize, lab: u8| -> u128 {
+        (cost.to_bits() as u128) << 64 | (run as u128) << 56 | (pixel as u128) << 8 | lab as u128
     };
     let mut heap: BinaryHeap<Reverse<u128>> = BinaryHeap::new();
+    if holes_on {
+        for &j in bare {
+            let j = j as usize;
+            for n in holes::neighbours(j, w, h) {
+                let lab = out.labels[n];
+                if lab != 0 {
+                    if let Some(e) = hole(&out.labels, j, lab, n) {
+                        heap.push(Reverse(pack(e, 1, j, lab)));
+                    }
+                }
+            }
+        }
+    }
     for &j in open {
         let j = j as usize;
         if !(depth[j] <= zmax) {
@@ -1048,14 +1121,15 @@ fn grow(
         for (m, &lab) in near.iter().enumerate() {
             if lab != 0 && !near[..m].contains(&lab) {
                 if let Some(e) = cost(j, lab as usize - 1) {
-                    heap.push(Reverse(pack(e, j, lab)));
+                    heap.push(Reverse(pack(e, 0, j, lab)));
                 }
             }
         }
     }
     let labels = &mut out.labels;
     while let Some(Reverse(top)) = heap.pop() {
-        let (j, lab) = (((top >> 8) as u64 & ((1 << 56) - 1)) as usize, top as u8);
+        let (j, lab) = (((top >> 8) as u64 & ((1 << 48) - 1)) as usize, top as u8);
+        let run = (top >> 56) as u8;
         if labels[j] != 0 || refused[j] == lab {
             continue;
         }
@@ -1065,12 +1139,21 @@ fn grow(
         }
         labels[j] = lab;
         out.grown[lab as usize - 1] += 1;
+        if run > 0 {
+            out.hole_grown[lab as usize - 1] += 1;
+        }
         let (r, c) = row_col(j, w);
         let k = lab as usize - 1;
         let mut at = |i: usize| {
             if labels[i] == 0 && refused[i] != lab {
-                if let Some(e) = cost(i, k) {
-                    heap.push(Reverse(pack(e, i, lab)));
+                if depth[i] > 0.0 {
+                    if let Some(e) = cost(i, k) {
+                        heap.push(Reverse(pack(e, 0, i, lab)));
+                    }
+                } else if holes_on && run < max_run {
+                    if let Some(e) = hole(labels, i, lab, j) {
+                        heap.push(Reverse(pack(e, run + 1, i, lab)));
+                    }
                 }
             }
         };

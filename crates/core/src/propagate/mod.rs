@@ -27,6 +27,7 @@ pub mod claim;
 pub mod classic;
 pub mod evidence;
 pub mod extent;
+mod holes;
 pub mod key_answer;
 pub mod keys;
 mod lanes;
@@ -112,6 +113,13 @@ pub struct PropagateSettings {
     pub consensus_max_deg: f64,
     /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
     pub fill_holes: bool,
+    /// Pixels without depth are judged by the image: a filled hole inside an occluder keeps only
+    /// what the plane reaches across colour steps up to this (largest 8-bit channel difference
+    /// between neighbours), and planes grow into holes outside their extent across such steps.
+    /// 0 = depth alone (no image). Default 12.
+    pub fill_colour_max: f64,
+    /// Growth into holes stops this many pixels from the nearest pixel with depth. Default 16.
+    pub fill_run_px: usize,
     /// Grow planes from their extent over connected pixels that lie on them. Default true.
     pub grow: bool,
     /// How far (metres, in the plane) growth may leave the bounding box of the plane's extent.
@@ -170,6 +178,8 @@ impl Default for PropagateSettings {
             min_support: 0.08,
             consensus_max_deg: 5.0,
             fill_holes: true,
+            fill_colour_max: 12.0,
+            fill_run_px: 16,
             grow: true,
             grow_m: 10.0,
             refine: true,
@@ -227,6 +237,9 @@ impl PropagateSettings {
         }
         if !(0.0..=1.0).contains(&self.min_inlier_ratio) || !(0.0..=1.0).contains(&self.min_support) {
             return bad("min_inlier_ratio and min_support must be in [0, 1]");
+        }
+        if !(self.fill_colour_max >= 0.0 && self.fill_colour_max <= 255.0) {
+            return bad("fill_colour_max must be in [0, 255]");
         }
         if !(self.class_prior_max_deg >= 0.0 && self.class_prior_max_deg <= 90.0) {
             return bad("class_prior_max_deg must be in [0, 90]");

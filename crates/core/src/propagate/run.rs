@@ -365,7 +365,17 @@ fn claim_answer(
         ));
         cands.truncate(255);
     }
-    let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, settings, fit.max_depth_m)?;
+    // The image judges pixels without depth; without it they are judged by depth alone.
+    let image = if settings.fill_colour_max > 0.0 {
+        source.image(plan.frame).unwrap_or_else(|e| {
+            note(FrameMessage::for_frame(plan.frame, &info.name, format!("{e}; holes judged by depth alone")));
+            None
+        })
+    } else {
+        None
+    };
+    let claims =
+        claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, settings, fit.max_depth_m, image.as_ref())?;
     let answers = claims.answers(&cands);
     Ok(Some(frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, provenance(source, plan), settings)))
 }

@@ -70,6 +70,15 @@ pub fn open(dir: &Path) -> Project {
     Project::open(dir, &Overrides::none()).expect("project")
 }
 
+/// Opens with `TABLE.KEY=VALUE` assignments.
+pub fn open_with(dir: &Path, assignments: &[&str]) -> Project {
+    let mut o = Overrides::none();
+    for a in assignments {
+        o.assign(a).expect("assignment");
+    }
+    Project::open(dir, &o).expect("project")
+}
+
 /// Sum and count.
 #[derive(Default, Debug, Clone, Copy)]
 pub struct Mean {

@@ -101,13 +101,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let info = &source.frames()[plan.frame];
         let t0 = Instant::now();
         let Some(maps) = source.load(plan.frame, true)? else { continue };
+        let image = source.image(plan.frame)?;
         load_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let r = rays.get(&maps.camera)?;
         pixels = maps.width() * maps.height();
         let cands: Vec<Candidate<'_>> = claim::candidates(&map, &plan.planes, &poses);
         planes += cands.len();
         let (t0, c0) = (Instant::now(), cpu_ms());
-        let claims = claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m)?;
+        let claims =
+            claim::claim_frame(&maps, &r, &info.cam_from_world, &cands, &ps, settings.fit.max_depth_m, image.as_ref())?;
         let answers = claims.answers(&cands);
         let result = frame_result(plan.frame, info, &maps, &r, &claims.labels, &answers, Provenance::default(), &ps);
         claim_ms.push(t0.elapsed().as_secs_f64() * 1e3);

@@ -1,0 +1,191 @@
+//! Pixels without depth, decided with the image: a depth map has holes where stereo (or a LiDAR
+//! scan) found nothing — texture-less walls, scan-line gaps, glass, dropouts — and the depth
+//! tests of [`super::claim`] cannot judge them.
+//!
+//! 1. Inside an extent a hole is first filled by the nearest plane. A filled component (4-connected
+//!    pixels of one plane without depth) whose border is mostly depth in front of the plane lies
+//!    inside an occluder (a car's glass, a gap in a tree); of it only what is connected to the
+//!    plane's own pixels through small colour steps is kept.
+//! 2. Outside the extents, claims spread from claimed pixels into unclaimed pixels without depth
+//!    across small colour steps (not across an image edge), along the plane (its depth along the ray
+//!    within the depth limit, inside its growth bounds, not what a key frame saw as another plane),
+//!    at most `fill_run_px` pixels from the nearest pixel with depth.
+//!
+//! A colour step is the largest difference of the three 8-bit channels between 4-neighbours.
+use super::claim::{Claims, Prepared};
+use super::rays::Rays;
+use super::source::FrameMaps;
+use super::PropagateSettings;
+use nalgebra::Vector3;
+
+/// The image of a frame at its maps' size, RGB interleaved.
+pub struct Colours<'a> {
+    pub rgb: &'a [u8],
+}
+
+impl Colours<'_> {
+    /// The colour step between pixels `a` and `b`.
+    #[inline(always)]
+    pub fn step(&self, a: usize, b: usize) -> u8 {
+        let (p, q) = (&self.rgb[3 * a..3 * a + 3], &self.rgb[3 * b..3 * b + 3]);
+        p[0].abs_diff(q[0]).max(p[1].abs_diff(q[1])).max(p[2].abs_diff(q[2]))
+    }
+}
+
+/// The 4-neighbours of pixel `i` in a `w`×`h` map.
+#[inline(always)]
+pub(super) fn neighbours(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
+    let (r, c) = (i / w, i % w);
+    [(c > 0).then(|| i - 1), (c + 1 < w).then(|| i + 1), (r > 0).then(|| i - w), (r + 1 < h).then(|| i + w)]
+        .into_iter()
+        .flatten()
+}
+
+/// Plane depth along the ray of pixel `i` (None when the ray does not meet it in front).
+#[inline(always)]
+pub(super) fn plane_depth(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize) -> Option<f32> {
+    let (r, c) = (i / w, i % w);
+    let (xs, ys) = rays.row(r);
+    let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+    (a < 0.0).then(|| -p.d / a)
+}
+
+/// Step 1: unclaims the filled components that lie inside an occluder (see the module). `filled`
+/// lists the pixels claimed without depth; `state` is scratch. Returns the pixels unclaimed.
+pub(super) fn check_filled(
+    out: &mut Claims,
+    filled: &[u32],
+    prepared: &[Prepared<'_>],
+    maps: &FrameMaps,
+    rays: &Rays,
+    settings: &PropagateSettings,
+    colours: Option<&Colours<'_>>,
+    state: &mut Vec<u8>,
+) -> usize {
+    let (w, h) = (out.width, out.height);
+    let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    let tau = settings.fill_colour_max as u8;
+    state.clear();
+    state.resize(w * h, 0);
+    let (mut comp, mut stack, mut seeds): (Vec<u32>, Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new(), Vec::new());
+    let mut undone = 0;
+    for &s in filled {
+        let s = s as usize;
+        let l = out.labels[s];
+        if state[s] != 0 || l == 0 || depth[s] > 0.0 {
+            continue;
+        }
+        let p = &prepared[l as usize - 1];
+        comp.clear();
+        seeds.clear();
+        stack.push(s as u32);
+        state[s] = 1;
+        let (mut on_plane, mut in_front) = (0usize, 0usize);
+        while let Some(i) = stack.pop() {
+            let i = i as usize;
+            comp.push(i as u32);
+            for j in neighbours(i, w, h) {
+                let z = depth[j];
+                if !(z > 0.0) {
+                    if out.labels[j] == l && state[j] == 0 {
+                        state[j] = 1;
+                        stack.push(j as u32);
+                    }
+                    continue;
+                }
+                let Some(zp) = plane_depth(p, rays, j, w) else { continue };
+                let tol = rel * z + abs;
+                if out.labels[j] == l && (z - zp).abs() <= tol {
+                    on_plane += 1;
+                    seeds.push(i as u32);
+                } else if z < zp - tol {
+                    in_front += 1;
+                }
+            }
+        }
+        if !(in_front >= 4 && in_front > 2 * on_plane) {
+            continue;
+        }
+        // Inside an occluder: keep what the plane's own pixels reach across small colour steps.
+        if let Some(col) = colours {
+            for &i in &seeds {
+                let i = i as usize;
+                if state[i] == 2 {
+                    continue;
+                }
+                // The seed's on-plane neighbour must look like it.
+                let close = neighbours(i, w, h).any(|j| out.labels[j] == l && depth[j] > 0.0 && col.step(i, j) <= tau);
+                if !close {
+                    continue;
+                }
+                state[i] = 2;
+                stack.push(i as u32);
+                while let Some(k) = stack.pop() {
+                    let k = k as usize;
+                    for j in neighbours(k, w, h) {
+                        if state[j] == 1 && out.labels[j] == l && !(depth[j] > 0.0) && col.step(k, j) <= tau {
+                            state[j] = 2;
+                            stack.push(j as u32);
+                        }
+                    }
+                }
+            }
+        }
+        for &i in &comp {
+            let i = i as usize;
+            if state[i] != 2 {
+                out.labels[i] = 0;
+                out.inside[l as usize - 1] -= 1;
+                undone += 1;
+            }
+        }
+    }
+    undone
+}
+
+/// Step 2, one step: the cost (1 + colour step / `fill_colour_max`, so that steps on depth, which
+/// cost at most 1, go first) of giving unclaimed pixel `i` without depth the label `lab` of its
+/// neighbour `from`, and the plane depth there; None when the step is not allowed (see the
+/// module; the key frames' views are asked when the step is taken).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(super) fn hole_cost(
+    labels: &[u8],
+    ext: &[u8],
+    prepared: &[Prepared<'_>],
+    rays: &Rays,
+    colours: &Colours<'_>,
+    tau: u8,
+    zmax: f32,
+    w: usize,
+    i: usize,
+    lab: u8,
+    from: usize,
+) -> Option<f32> {
+    if labels[i] != 0 {
+        return None;
+    }
+    let step = colours.step(i, from);
+    if step > tau {
+        return None;
+    }
+    let e = ext[i];
+    if e != 0 && e != lab {
+        return None;
+    }
+    let p = &prepared[lab as usize - 1];
+    let zp = plane_depth(p, rays, i, w)?;
+    if !(zp > 0.0 && zp <= zmax) {
+        return None;
+    }
+    let (r, c) = (i / w, i % w);
+    let (xs, ys) = rays.row(r);
+    let x = Vector3::new(xs[c] as f64, ys.at(c) as f64, 1.0) * zp as f64;
+    let q = x - p.o;
+    let (uu, vv) = (q.dot(&p.u), q.dot(&p.v));
+    if !(uu >= p.bounds[0] && uu <= p.bounds[1] && vv >= p.bounds[2] && vv <= p.bounds[3]) {
+        return None;
+    }
+    Some(1.0 + step as f32 / tau.max(1) as f32)
+}
