@@ -77,6 +77,10 @@ pub struct Quality {
     /// Per plane id: its pixels claimed without depth of their own.
     #[serde(default)]
     pub filled: std::collections::BTreeMap<u32, u64>,
+    /// Per plane id: of `filled`, the pixels without depth that the image decided (reached from the
+    /// plane's own pixels across small colour steps).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub filled_by_image: std::collections::BTreeMap<u32, u64>,
     /// Per plane id: where its parameters came from — "depth", "sparse points", or a class prior
     /// ("class prior: vertical", "class prior: parallel to the road") — and from which key frames.
     #[serde(default)]

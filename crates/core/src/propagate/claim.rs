@@ -97,6 +97,7 @@ impl Claims {
                 coverage: (self.visible[k] > 0).then(|| (self.inside[k] as f64 / self.visible[k] as f64).min(1.0)),
                 fit_source: c.record.fit_note.clone(),
                 filled: (self.filled[k] + self.hole_grown[k]) as u64,
+                filled_by_image: self.hole_grown[k] as u64,
             })
             .collect()
     }

@@ -24,6 +24,8 @@ pub struct Answer {
     pub fit_source: String,
     /// Pixels claimed without depth of their own.
     pub filled: u64,
+    /// Of `filled`, the pixels the image decided (see `holes`).
+    pub filled_by_image: u64,
 }
 
 /// Where a frame's answer came from.
@@ -188,7 +190,7 @@ pub fn frame_result(
         t
     });
     let mut coverage = BTreeMap::new();
-    let (mut filled, mut fit_source) = (BTreeMap::new(), BTreeMap::new());
+    let (mut filled, mut by_image, mut fit_source) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
     for (i, a) in answers.iter().enumerate() {
         if let Some(c) = a.coverage {
             coverage.insert(a.plane_id, c);
@@ -196,6 +198,9 @@ pub fn frame_result(
         if acc[i].pixels > 0 {
             if a.filled > 0 {
                 filled.insert(a.plane_id, a.filled);
+            }
+            if a.filled_by_image > 0 {
+                by_image.insert(a.plane_id, a.filled_by_image);
             }
             if !a.fit_source.is_empty() {
                 fit_source.insert(a.plane_id, a.fit_source.clone());
@@ -233,6 +238,7 @@ pub fn frame_result(
         review_reasons: reasons,
         filled_fraction: if w * h > 0 { filled_total as f64 / (w * h) as f64 } else { 0.0 },
         filled,
+        filled_by_image: by_image,
         fit_source,
         key_changes: None,
     };

@@ -410,6 +410,7 @@ fn key_frame_answer(
                 coverage: None,
                 fit_source: rec.fit_note.clone(),
                 filled: 0,
+                filled_by_image: 0,
             });
             answers.len() - 1
         });
@@ -526,6 +527,7 @@ fn classic_answer(
                 coverage: (p.moved > 0).then(|| (p.mask.count() as f64 / p.moved as f64).min(1.0)),
                 fit_source: rec.fit_note.clone(),
                 filled: 0,
+                filled_by_image: 0,
             }
         })
         .collect();
