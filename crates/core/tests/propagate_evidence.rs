@@ -2,7 +2,7 @@
 //! exact geometry (camera at the origin looking down +z, a facade at x = 3 m), its depth map and
 //! sparse points made to order.
 //! - a facade with 5 % of its pixels with depth and 12 sparse points inside its polygon is fitted
-//!   within 1° of the truth;
+//!   from the points, within 1° of the truth;
 //! - a facade running from 40 m to 400 m (most of its area beyond the 50 m limit) keeps its pixels
 //!   nearer than the limit in the default method, and the classic method's 60 % rule drops it;
 //! - a facade with neither depth nor points is reported in one sentence saying what to do.
@@ -126,25 +126,27 @@ fn run(source: &OneFrame, keys: &[KeyFrameLabels], method: Method) -> (propagate
 #[test]
 fn facade_with_little_depth_is_fitted_from_its_sparse_points() {
     let poly = polygon(8.0, 30.0);
-    // 12 sparse points spread over the wall.
+    // 12 sparse points spread over the wall (a grid of heights and depths).
     let sparse: Vec<SparseObservation> = (0..12)
         .map(|i| {
-            let (y, z) = (-2.5 + 0.35 * i as f64, 9.0 + 1.7 * i as f64);
+            let (y, z) = ([-2.5, -1.0, 0.5, 1.2][i % 4], [9.0, 14.0, 20.0][i / 4]);
             SparseObservation { pixel: project(y, z), point_cam: Vector3::new(X, y, z), track: 3 }
         })
         .collect();
     assert!(sparse.iter().all(|s| inside(&poly, s.pixel[0], s.pixel[1])));
-    // 5 % of its pixels have depth, and that depth is noisy: ±0.5 m, alternating by pixel.
+    // 5 % of its pixels have depth (±5 cm, alternating by pixel): too little to fit it from.
     let mut source = OneFrame::new(&poly, |i| i % 20 == 0, sparse);
     for (i, z) in source.depth.iter_mut().enumerate() {
         if *z > 0.0 {
-            *z += if (i / 20) % 2 == 0 { 0.5 } else { -0.5 };
+            *z += if (i / 20) % 2 == 0 { 0.05 } else { -0.05 };
         }
     }
     let (report, _) = run(&source, &key(poly), Method::Claim);
-    let p = report.plane_map.planes.iter().find(|p| p.id == 1).expect("the facade is in the plane map");
+    let p = report.plane_map.planes.iter().find(|p| p.id == 1);
+    let p = p.unwrap_or_else(|| panic!("the facade is not in the plane map: {:?}", report.messages));
     let err = p.plane.n.dot(&Vector3::x()).abs().acos().to_degrees();
     assert!(err <= 1.0, "normal {err:.2}° off ({}); messages {:?}", p.fit_note, report.messages);
+    assert!(p.fit_note.contains("sparse points"), "fitted from {}", p.fit_note);
     let off = (p.plane.signed_distance(&Vector3::new(X, 0.0, 10.0).into())).abs();
     assert!(off < 0.1, "offset {off:.3} m off");
 }
