@@ -10,8 +10,10 @@
 //!   and claimed by the world plane it lies on (depth-scaled residual along the ray + normal
 //!   agreement) inside that plane's extent (the key-frame polygons lifted onto the plane and
 //!   projected into the target); conflicts go to the smaller residual, depth holes inside an extent
-//!   are filled by the nearest plane, and regions grow from the extent over connected pixels that lie
-//!   on the plane (what a key frame could not see, e.g. behind a tree or past the image border);
+//!   are filled by the nearest plane (judged by the image inside occluders, see `holes`), and
+//!   regions grow from the extent over connected pixels that lie on the plane (what a key frame
+//!   could not see, e.g. behind a tree or past the image border), and into holes of the depth
+//!   across small colour steps;
 //!   the band of background pixels to which MVS gave an occluder's depth goes back to the plane
 //!   behind it. Holes of a key-frame polygon whose depth lies on or behind the plane (a window in
 //!   a facade) are openings, cut out of the plane's whole extent.
