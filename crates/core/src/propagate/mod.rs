@@ -268,10 +268,16 @@ impl PropagateSettings {
             }
         }
         if !(self.fill_colour_max >= 0.0 && self.fill_colour_max <= 255.0) {
-            return bad("fill_colour_max must be in [0, 255]");
+            return bad(
+                "fill_colour_max",
+                format!("must be an 8-bit colour step within [0, 255], found {}", self.fill_colour_max),
+            );
         }
         if !(self.class_prior_max_deg >= 0.0 && self.class_prior_max_deg <= 90.0) {
-            return bad("class_prior_max_deg must be in [0, 90]");
+            return bad(
+                "class_prior_max_deg",
+                format!("must be an angle within [0, 90] degrees, found {}", self.class_prior_max_deg),
+            );
         }
         if self.refine_stride == 0 {
             return bad("refine_stride", "must be at least 1".into());

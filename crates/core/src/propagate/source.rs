@@ -149,7 +149,7 @@ impl FrameSource for SceneSource<'_> {
     }
 
     fn image(&self, index: usize) -> Result<Option<RgbImage>> {
-        let path = self.scene.image_path(index);
+        let path = self.scene.image_path(index)?;
         if !path.is_file() {
             return Ok(None);
         }
