@@ -450,6 +450,10 @@ pub fn key_doc(table: &str, key: &str) -> Option<&'static str> {
             "Key-frame fits of one plane id differing from the best-supported one by more than this (degrees) do not set it."
         }
         ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
+        ("propagate", "fill_colour_max") => {
+            "Holes in the depth are judged by the image: largest colour step (8-bit) a fill crosses; 0 = depth alone."
+        }
+        ("propagate", "fill_run_px") => "Growth into holes stops this many pixels from the nearest pixel with depth.",
         ("propagate", "fatten_px") => {
             "Depth maps bleed an occluder's depth this many pixels over the background; that band goes back to the plane behind."
         }
@@ -461,6 +465,9 @@ pub fn key_doc(table: &str, key: &str) -> Option<&'static str> {
             "Planes of different key frames merge when normals differ by at most this (degrees)."
         }
         ("propagate", "merge_min_overlap") => "Smallest extent overlap (fraction of the smaller) for that merge.",
+        ("propagate", "class_prior_max_deg") => {
+            "A key-frame fit this far (degrees) from its class (facades vertical, sidewalks parallel to the road) is not used; 0 = off."
+        }
         ("propagate", "near_m") => "Near clipping distance for projecting extents, metres.",
         ("propagate", "review_residual_m") => {
             "Review a frame when its mean plane-vs-map depth residual exceeds this (m) ..."

@@ -10,8 +10,10 @@
 //!   and claimed by the world plane it lies on (depth-scaled residual along the ray + normal
 //!   agreement) inside that plane's extent (the key-frame polygons lifted onto the plane and
 //!   projected into the target); conflicts go to the smaller residual, depth holes inside an extent
-//!   are filled by the nearest plane, and regions grow from the extent over connected pixels that lie
-//!   on the plane (what a key frame could not see, e.g. behind a tree or past the image border);
+//!   are filled by the nearest plane (judged by the image inside occluders, see `holes`), and
+//!   regions grow from the extent over connected pixels that lie on the plane (what a key frame
+//!   could not see, e.g. behind a tree or past the image border), and into holes of the depth
+//!   across small colour steps;
 //!   the band of background pixels to which MVS gave an occluder's depth goes back to the plane
 //!   behind it. Holes of a key-frame polygon whose depth lies on or behind the plane (a window in
 //!   a facade) are openings, cut out of the plane's whole extent.
@@ -29,7 +31,10 @@ pub const MAX_FATTEN_PX: usize = 64;
 
 pub mod claim;
 pub mod classic;
+pub mod evidence;
 pub mod extent;
+mod holes;
+pub mod key_answer;
 pub mod keys;
 mod lanes;
 pub mod moments;
@@ -114,6 +119,13 @@ pub struct PropagateSettings {
     pub consensus_max_deg: f64,
     /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
     pub fill_holes: bool,
+    /// Pixels without depth are judged by the image: a filled hole inside an occluder keeps only
+    /// what the plane reaches across colour steps up to this (largest 8-bit channel difference
+    /// between neighbours), and planes grow into holes outside their extent across such steps.
+    /// 0 = depth alone (no image). Default 12.
+    pub fill_colour_max: f64,
+    /// Growth into holes stops this many pixels from the nearest pixel with depth. Default 16.
+    pub fill_run_px: usize,
     /// Grow planes from their extent over connected pixels that lie on them. Default true.
     pub grow: bool,
     /// How far (metres, in the plane) growth may leave the bounding box of the plane's extent.
@@ -132,6 +144,11 @@ pub struct PropagateSettings {
     pub merge_min_overlap: f64,
     /// Near clipping distance for projecting extents, metres. Default 0.1.
     pub near_m: f64,
+    /// A key-frame fit further than this (degrees) from what its class implies — vertical for
+    /// facades, walls, kerbs, doors and windows; parallel to the road for sidewalks and roads — does
+    /// not set the plane's parameters (it fitted something else's depth); the plane then comes from
+    /// other key frames, the sparse points or the class itself. 0 = off. Default 20.
+    pub class_prior_max_deg: f64,
     /// Review a frame when its mean |plane depth − map depth| exceeds
     /// review_residual_m + review_rel · (mean depth of its planar pixels). Default 0.1 m.
     pub review_residual_m: f64,
@@ -167,6 +184,8 @@ impl Default for PropagateSettings {
             min_support: 0.08,
             consensus_max_deg: 5.0,
             fill_holes: true,
+            fill_colour_max: 12.0,
+            fill_run_px: 16,
             grow: true,
             grow_m: 10.0,
             refine: true,
@@ -174,6 +193,7 @@ impl Default for PropagateSettings {
             merge_max_deg: 3.0,
             merge_min_overlap: 0.1,
             near_m: 0.1,
+            class_prior_max_deg: 20.0,
             review_residual_m: 0.1,
             review_rel: 0.01,
             review_min_coverage: 0.5,
@@ -246,6 +266,18 @@ impl PropagateSettings {
             if !(0.0..=1.0).contains(&v) {
                 return bad(key, format!("must be a fraction within [0, 1], found {v}"));
             }
+        }
+        if !(self.fill_colour_max >= 0.0 && self.fill_colour_max <= 255.0) {
+            return bad(
+                "fill_colour_max",
+                format!("must be an 8-bit colour step within [0, 255], found {}", self.fill_colour_max),
+            );
+        }
+        if !(self.class_prior_max_deg >= 0.0 && self.class_prior_max_deg <= 90.0) {
+            return bad(
+                "class_prior_max_deg",
+                format!("must be an angle within [0, 90] degrees, found {}", self.class_prior_max_deg),
+            );
         }
         if self.refine_stride == 0 {
             return bad("refine_stride", "must be at least 1".into());
