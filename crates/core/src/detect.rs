@@ -16,6 +16,8 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
+pub mod refine;
+
 /// Settings of plane growing and proposals (`[detect]`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default)]
@@ -310,6 +312,78 @@ fn grow_in(
     Some((plane, fill_gaps(cloud, &inside, s.max_gap)))
 }
 
+/// What [`grow_prompted`] made of a click and its extra clicks.
+#[derive(Clone, Debug)]
+pub struct Grown {
+    pub plane: Plane,
+    pub mask: Mask,
+    /// Per extra click: whether its pixel (or one with depth within 2 pixels) lies on the plane,
+    /// so the plane was grown from it too.
+    pub on_plane: Vec<bool>,
+    /// Per extra click: whether its pixel has depth that is off the plane.
+    pub off_plane: Vec<bool>,
+}
+
+/// [`grow_from_seed`], then the same plane (not refitted: a region stays on its plane) grown
+/// from each of `extra` (col, row) and united with it; pixels of `taken` are never part of it.
+pub fn grow_prompted(
+    depth: &DepthMap,
+    normals: Option<&NormalMap>,
+    camera: &Camera,
+    seed: (usize, usize),
+    extra: &[(usize, usize)],
+    taken: Option<&Mask>,
+    settings: &DetectSettings,
+) -> Option<Grown> {
+    let (col, row) = seed;
+    if col >= depth.width() || row >= depth.height() {
+        return None;
+    }
+    let cloud = Cloud::new(depth, normals, camera, settings);
+    let available = taken
+        .filter(|t| t.width == cloud.w && t.height == cloud.h)
+        .map(|t| t.data.iter().map(|&b| !b).collect::<Vec<bool>>());
+    let (plane, mut mask) = grow_in(&cloud, seed, available.as_deref(), settings)?;
+    let mut on_plane = Vec::with_capacity(extra.len());
+    let mut off_plane = Vec::with_capacity(extra.len());
+    for &(c, r) in extra {
+        let near = |radius: isize| {
+            let mut best: Option<(isize, usize)> = None;
+            for dr in -radius..=radius {
+                for dc in -radius..=radius {
+                    let (rr, cc) = (r as isize + dr, c as isize + dc);
+                    if rr < 0 || cc < 0 || rr >= cloud.h as isize || cc >= cloud.w as isize {
+                        continue;
+                    }
+                    let j = rr as usize * cloud.w + cc as usize;
+                    let free = available.as_ref().is_none_or(|a| a[j]);
+                    if free && cloud.fits(j, &plane, settings.normal_cos_min) {
+                        let d = dr * dr + dc * dc;
+                        if best.is_none_or(|(b, _)| d < b) {
+                            best = Some((d, j));
+                        }
+                    }
+                }
+            }
+            best.map(|b| b.1)
+        };
+        let inside_map = c < cloud.w && r < cloud.h;
+        let i = if inside_map { r * cloud.w + c } else { usize::MAX };
+        let off = inside_map && cloud.valid(i) && !cloud.fits(i, &plane, settings.normal_cos_min);
+        let start = if !inside_map || off { None } else { near(2) };
+        off_plane.push(off);
+        on_plane.push(start.is_some());
+        if let Some(j) = start {
+            let (more, _, _) = grow(&cloud, &plane, &[j], available.as_deref(), settings);
+            let more = fill_gaps(&cloud, &more, settings.max_gap);
+            for (m, x) in mask.data.iter_mut().zip(&more.data) {
+                *m |= *x;
+            }
+        }
+    }
+    Some(Grown { plane, mask, on_plane, off_plane })
+}
+
 /// Proposes up to `max_planes` dominant planes, largest first: sequential RANSAC over the pixels
 /// not yet taken (hypotheses scored on a sample of them), each plane then grown from its inliers'
 /// largest connected part and refitted; its pixels are removed before the next one. Stops when a
@@ -321,9 +395,22 @@ pub fn propose_planes(
     max_planes: usize,
     settings: &DetectSettings,
 ) -> Vec<(Plane, Mask)> {
+    propose_planes_excluding(depth, normals, camera, max_planes, None, settings)
+}
+
+/// [`propose_planes`] over the pixels not in `taken` (labelled already): no proposal covers one.
+pub fn propose_planes_excluding(
+    depth: &DepthMap,
+    normals: Option<&NormalMap>,
+    camera: &Camera,
+    max_planes: usize,
+    taken: Option<&Mask>,
+    settings: &DetectSettings,
+) -> Vec<(Plane, Mask)> {
     let cloud = Cloud::new(depth, normals, camera, settings);
     let n = cloud.w * cloud.h;
-    let mut available: Vec<bool> = (0..n).map(|i| cloud.valid(i)).collect();
+    let taken = taken.filter(|t| t.width == cloud.w && t.height == cloud.h && t.data.len() == n);
+    let mut available: Vec<bool> = (0..n).map(|i| cloud.valid(i) && taken.is_none_or(|t| !t.data[i])).collect();
     let mut out = Vec::new();
     let mut rng = Pcg64::seed_from_u64(settings.seed);
     let mut failures = 0;
@@ -378,9 +465,58 @@ pub fn propose_planes(
                 available[i] = false;
             }
         }
-        out.push((plane, fill_gaps(&cloud, &region, settings.max_gap)));
+        let mut mask = fill_gaps(&cloud, &region, settings.max_gap);
+        if let Some(t) = taken {
+            for (m, &x) in mask.data.iter_mut().zip(&t.data) {
+                *m &= !x;
+            }
+        }
+        out.push((plane, mask));
     }
     out
+}
+
+/// How well the pixels of `mask` (with depth) lie on `plane`: the median of their distance to it
+/// over their tolerance (`threshold_rel`·depth + `threshold_abs_m`), from at most 4000 of them
+/// spread over the mask; None without such pixels. At most 1 means the plane is theirs.
+pub fn plane_agreement(
+    depth: &DepthMap,
+    camera: &Camera,
+    mask: &Mask,
+    plane: &Plane,
+    settings: &DetectSettings,
+) -> Option<f64> {
+    let (w, h) = (depth.width(), depth.height());
+    if mask.width != w || mask.height != h || depth.0.data.len() < w * h {
+        return None;
+    }
+    let cam = camera_for_map(camera, w, h);
+    let scale = if settings.scale > 0.0 && settings.scale.is_finite() { settings.scale } else { 1.0 };
+    let max_depth = settings.max_depth_m / scale;
+    let on: Vec<usize> = (0..w * h)
+        .filter(|&i| mask.data[i])
+        .filter(|&i| {
+            let z = depth.depth(i / w, i % w) as f64;
+            z > 0.0 && z.is_finite() && z <= max_depth
+        })
+        .collect();
+    let step = on.len().div_ceil(4000).max(1);
+    let mut ratios: Vec<f64> = on
+        .iter()
+        .step_by(step)
+        .filter_map(|&i| {
+            let z = depth.depth(i / w, i % w) as f64;
+            let ray = cam.unproject(&Vector2::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5)).ok()?;
+            let tol = settings.threshold_rel * z + settings.threshold_abs_m / scale;
+            Some((plane.n.dot(&(ray * z)) + plane.d).abs() / tol)
+        })
+        .collect();
+    if ratios.is_empty() {
+        return None;
+    }
+    let mid = ratios.len() / 2;
+    ratios.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(ratios[mid])
 }
 
 /// Pixels of the largest connected set of `on` (growth steps as in [`grow`]).
