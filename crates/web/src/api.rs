@@ -1,6 +1,7 @@
 //! Routes. Frames are addressed by stem and looked up in the scene; anything else is 404.
 use crate::assets::{content_type, Ui};
-use crate::project::{FitAnswer, Project, PutError, REVIEW_STATES};
+use crate::assist::{FitAnswer, FitPrompt, PlaneRegions, Stroke};
+use crate::project::{Project, PutError, REVIEW_STATES};
 use crate::render;
 use axum::body::{Body, Bytes};
 use axum::extract::{DefaultBodyLimit, Path, State};
@@ -24,7 +25,11 @@ pub fn router(project: Shared) -> Router {
         .route("/api/frames/{stem}/image", get(image))
         .route("/api/frames/{stem}/labels", get(get_labels).put(put_labels))
         .route("/api/frames/{stem}/fit", post(fit))
+        .route("/api/frames/{stem}/fits", get(fits))
         .route("/api/frames/{stem}/propose", post(propose))
+        .route("/api/frames/{stem}/paint", post(paint))
+        .route("/api/frames/{stem}/thumb.jpg", get(thumb))
+        .route("/api/frames/{stem}/depth.f32", get(depth_values))
         .route("/api/frames/{stem}/propagate", post(propagate))
         .route("/api/frames/{stem}/overlay.png", get(overlay))
         .route("/api/frames/{stem}/quality", get(quality))
@@ -82,6 +87,7 @@ async fn project_info(State(p): State<Shared>) -> Response {
         "ahead": p.settings.propagate.ahead,
         "behind": p.settings.propagate.behind,
         "metres_per_unit": p.metric.metres_per_unit,
+        "maps": p.map_availability(),
     }))
     .into_response()
 }
@@ -94,7 +100,7 @@ async fn frames(State(p): State<Shared>) -> Response {
 }
 
 async fn planes(State(p): State<Shared>) -> Response {
-    match blocking(move || p.planes()).await {
+    match blocking(move || p.planes_with_fits()).await {
         Ok(list) => Json(list).into_response(),
         Err(r) => r,
     }
@@ -127,9 +133,7 @@ async fn get_labels(State(p): State<Shared>, Path(stem): Path<String>) -> Respon
     // The UI loads a frame's labels when the frame is opened: read its maps now, so that the
     // first click-to-fit on it does not wait for them.
     let warm = p.clone();
-    tokio::task::spawn_blocking(move || {
-        let _ = warm.proposal_maps(i);
-    });
+    tokio::task::spawn_blocking(move || warm.warm(i));
     match p.read_labels(i) {
         Ok((Some(bytes), tag)) => {
             ([(header::CONTENT_TYPE, "application/json"), (header::ETAG, tag.as_str())], bytes).into_response()
@@ -159,7 +163,7 @@ async fn put_labels(State(p): State<Shared>, Path(stem): Path<String>, headers: 
         Ok(tag) => {
             // The saved planes' fits, for the UI's plane list.
             let p3 = p.clone();
-            let fits = blocking(move || plane_fits(&p3, i)).await.unwrap_or_default();
+            let fits = blocking(move || p3.plane_fits(i)).await.map(|f| (*f).clone()).unwrap_or_default();
             ([(header::ETAG, tag.as_str())], Json(json!({ "etag": tag, "fits": fits }))).into_response()
         }
         Err(PutError::Conflict(current)) => (
@@ -173,28 +177,26 @@ async fn put_labels(State(p): State<Shared>, Path(stem): Path<String>, headers: 
     }
 }
 
-fn plane_fits(p: &Project, i: usize) -> Vec<serde_json::Value> {
-    let Ok((Some(bytes), _)) = p.read_labels(i) else { return Vec::new() };
-    let Ok(file) = serde_json::from_slice(&bytes) else { return Vec::new() };
-    planeforge_core::labels::raster::labelled_planes(&file)
-        .into_iter()
-        .map(|lp| match p.fit_polygons(i, lp.regions, lp.holes) {
-            Ok(Ok(a)) => json!({ "plane_id": lp.plane_id, "class": lp.class, "fit": a }),
-            Ok(Err(m)) => json!({ "plane_id": lp.plane_id, "class": lp.class, "error": m }),
-            Err(e) => json!({ "plane_id": lp.plane_id, "class": lp.class, "error": e.to_string() }),
-        })
-        .collect()
-}
-
 #[derive(Deserialize)]
 struct FitRequest {
     /// Image pixel (x, y) to grow a plane from.
     seed: Option<[f64; 2]>,
+    /// Further clicks (image pixels) on the seed's plane: grown from or flooded in …
+    #[serde(default)]
+    positive: Vec<[f64; 2]>,
+    /// … and parts to take away.
+    #[serde(default)]
+    negative: Vec<[f64; 2]>,
+    /// Refine the region at image edges (default true).
+    refine: Option<bool>,
     #[serde(default)]
     regions: Vec<Vec<[f64; 2]>>,
     #[serde(default)]
     holes: Vec<Vec<[f64; 2]>>,
 }
+
+/// Clicks per request, at most.
+const MAX_CLICKS: usize = 64;
 
 fn parse<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, Response> {
     serde_json::from_slice(body).map_err(|e| {
@@ -212,8 +214,13 @@ async fn fit(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes) -> 
         Err(r) => return r,
     };
     let res = blocking(move || -> anyhow::Result<Result<FitAnswer, String>> {
-        if let Some([x, y]) = req.seed {
-            Ok(p.fit_seed(i, x, y)?.ok_or_else(|| "no plane grows from this pixel".to_string()))
+        if let Some(seed) = req.seed {
+            if req.positive.len() + req.negative.len() > MAX_CLICKS {
+                return Ok(Err(format!("at most {MAX_CLICKS} clicks")));
+            }
+            let prompt =
+                FitPrompt { seed, positive: req.positive, negative: req.negative, refine: req.refine.unwrap_or(true) };
+            Ok(p.fit_prompted(i, &prompt)?.ok_or_else(|| "no plane grows from this pixel".to_string()))
         } else if !req.regions.is_empty() {
             p.fit_polygons(i, req.regions, req.holes)
         } else {
@@ -229,9 +236,14 @@ async fn fit(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes) -> 
     }
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Default)]
 struct ProposeRequest {
     max_planes: Option<usize>,
+    /// The frame's labelled planes (as drawn, saved or not): proposals skip their pixels and say
+    /// which of them they continue.
+    #[serde(default)]
+    planes: Vec<PlaneRegions>,
+    refine: Option<bool>,
 }
 
 async fn propose(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes) -> Response {
@@ -240,7 +252,7 @@ async fn propose(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes)
         Err(r) => return r,
     };
     let req: ProposeRequest = if body.is_empty() {
-        ProposeRequest { max_planes: None }
+        ProposeRequest::default()
     } else {
         match parse(&body) {
             Ok(r) => r,
@@ -248,9 +260,103 @@ async fn propose(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes)
         }
     };
     let n = req.max_planes.unwrap_or(6).clamp(1, 32);
-    match blocking(move || p.propose(i, n)).await {
+    let refine = req.refine.unwrap_or(true);
+    match blocking(move || p.propose_with(i, n, &req.planes, refine)).await {
         Ok(Ok(list)) => Json(json!({ "planes": list })).into_response(),
         Ok(Err(e)) => error(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()),
+        Err(r) => r,
+    }
+}
+
+async fn fits(State(p): State<Shared>, Path(stem): Path<String>) -> Response {
+    let i = match frame(&p, &stem) {
+        Ok(i) => i,
+        Err(r) => return r,
+    };
+    match blocking(move || p.plane_fits(i)).await {
+        Ok(list) => Json(json!({ "fits": *list })).into_response(),
+        Err(r) => r,
+    }
+}
+
+#[derive(Deserialize)]
+struct PaintRequest {
+    #[serde(default)]
+    regions: Vec<Vec<[f64; 2]>>,
+    #[serde(default)]
+    holes: Vec<Vec<[f64; 2]>>,
+    strokes: Vec<Stroke>,
+}
+
+/// Strokes per request and points per stroke, at most.
+const MAX_STROKES: usize = 256;
+const MAX_STROKE_POINTS: usize = 4096;
+
+async fn paint(State(p): State<Shared>, Path(stem): Path<String>, body: Bytes) -> Response {
+    let i = match frame(&p, &stem) {
+        Ok(i) => i,
+        Err(r) => return r,
+    };
+    let req: PaintRequest = match parse(&body) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    if req.strokes.len() > MAX_STROKES || req.strokes.iter().any(|s| s.points.len() > MAX_STROKE_POINTS) {
+        return error(StatusCode::BAD_REQUEST, format!("at most {MAX_STROKES} strokes of {MAX_STROKE_POINTS} points"));
+    }
+    match blocking(move || p.paint(i, req.regions, req.holes, &req.strokes)).await {
+        Ok(out) => Json(out).into_response(),
+        Err(r) => r,
+    }
+}
+
+async fn thumb(State(p): State<Shared>, Path(stem): Path<String>) -> Response {
+    let i = match frame(&p, &stem) {
+        Ok(i) => i,
+        Err(r) => return r,
+    };
+    match blocking(move || p.thumbnail(i)).await {
+        Ok(Ok(bytes)) => {
+            ([(header::CONTENT_TYPE, "image/jpeg"), (header::CACHE_CONTROL, "max-age=3600")], (*bytes).clone())
+                .into_response()
+        }
+        Ok(Err(e)) => error(StatusCode::NOT_FOUND, e.to_string()),
+        Err(r) => r,
+    }
+}
+
+/// The depth (metres, 0 = none) of the maps proposals grow in, as little-endian f32 rows; the
+/// size in `X-Width` and `X-Height`. For the value under the cursor.
+async fn depth_values(State(p): State<Shared>, Path(stem): Path<String>) -> Response {
+    let i = match frame(&p, &stem) {
+        Ok(i) => i,
+        Err(r) => return r,
+    };
+    let res = blocking(move || -> anyhow::Result<Option<(usize, usize, Vec<u8>)>> {
+        let Some(maps) = p.proposal_maps(i)? else { return Ok(None) };
+        let (w, h) = (maps.width(), maps.height());
+        let mut out = Vec::with_capacity(4 * w * h);
+        for r in 0..h {
+            for c in 0..w {
+                let z = maps.depth.depth(r, c);
+                out.extend_from_slice(&(if z.is_finite() && z > 0.0 { z } else { 0.0 }).to_le_bytes());
+            }
+        }
+        Ok(Some((w, h, out)))
+    })
+    .await;
+    match res {
+        Ok(Ok(Some((w, h, bytes)))) => (
+            [
+                (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+                (header::HeaderName::from_static("x-width"), w.to_string()),
+                (header::HeaderName::from_static("x-height"), h.to_string()),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Ok(Ok(None)) => error(StatusCode::NOT_FOUND, "the frame has no depth map"),
+        Ok(Err(e)) => internal(e),
         Err(r) => r,
     }
 }
@@ -332,21 +438,30 @@ async fn map_png(p: Shared, stem: String, normals: bool) -> Response {
         Ok(i) => i,
         Err(r) => return r,
     };
-    let res = blocking(move || -> anyhow::Result<Option<Vec<u8>>> {
+    let res = blocking(move || -> anyhow::Result<Option<(Vec<u8>, Option<(f32, f32)>)>> {
         let Some(maps) = p.maps(i)? else { return Ok(None) };
-        let img = if normals {
+        let (img, range) = if normals {
             match &maps.normals {
-                Some(n) => render::normals_overlay(n),
+                Some(n) => (render::normals_overlay(n), None),
                 None => return Ok(None),
             }
         } else {
-            render::depth_overlay(&maps.depth)
+            let (img, lo, hi) = render::depth_overlay(&maps.depth);
+            (img, Some((lo, hi)))
         };
-        Ok(Some(render::png(&img)?))
+        Ok(Some((render::png(&img)?, range)))
     })
     .await;
     match res {
-        Ok(Ok(Some(b))) => png_response(Ok(b)),
+        Ok(Ok(Some((b, range)))) => {
+            let mut r = png_response(Ok(b));
+            if let Some((lo, hi)) = range {
+                if let Ok(v) = header::HeaderValue::from_str(&format!("{lo:.3} {hi:.3}")) {
+                    r.headers_mut().insert(header::HeaderName::from_static("x-depth-range"), v);
+                }
+            }
+            r
+        }
         Ok(Ok(None)) => error(StatusCode::NOT_FOUND, "the frame has no such map"),
         Ok(Err(e)) => internal(e),
         Err(r) => r,

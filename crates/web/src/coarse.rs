@@ -27,9 +27,11 @@ pub fn for_proposals(maps: &FrameMaps, max_pixels: usize) -> Option<FrameMaps> {
     }
 }
 
-/// One halving: a block's depth is the harmonic mean of its four depths when all four are valid
-/// and agree (inverse depth is affine in the pixel on a plane, so the block centre of a planar
-/// patch gets exactly its depth), its normal the normalised sum of theirs.
+/// One halving: a block's depth is the harmonic mean of its valid depths when they agree (inverse
+/// depth is affine in the pixel on a plane, so the block centre of a planar patch gets exactly its
+/// depth when all four are valid), its normal the normalised sum of theirs. One valid pixel is
+/// enough: sparse depth (LiDAR scan lines far apart near the bottom of the frame) would otherwise
+/// leave the halved map empty where it thins out.
 pub fn halve(maps: &FrameMaps) -> FrameMaps {
     let (w, h) = (maps.width(), maps.height());
     let (hw, hh) = (w / 2, h / 2);
@@ -46,19 +48,26 @@ pub fn halve(maps: &FrameMaps) -> FrameMaps {
                 break;
             }
             let block = [(2 * r, 2 * c), (2 * r, 2 * c + 1), (2 * r + 1, 2 * c), (2 * r + 1, 2 * c + 1)];
-            let z = block.map(|(rr, cc)| maps.depth.depth(rr, cc));
-            if !z.iter().all(|v| v.is_finite() && *v > 0.0) {
+            let valid: Vec<(usize, usize)> = block
+                .into_iter()
+                .filter(|&(rr, cc)| {
+                    let v = maps.depth.depth(rr, cc);
+                    v.is_finite() && v > 0.0
+                })
+                .collect();
+            if valid.is_empty() {
                 continue;
             }
+            let z: Vec<f32> = valid.iter().map(|&(rr, cc)| maps.depth.depth(rr, cc)).collect();
             let (lo, hi) = z.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
             if hi - lo > BLOCK_REL_SPREAD * lo {
                 continue;
             }
             let i = r * hw + c;
-            depth[i] = 4.0 / z.iter().map(|v| 1.0 / v).sum::<f32>();
+            depth[i] = z.len() as f32 / z.iter().map(|v| 1.0 / v).sum::<f32>();
             if let (Some(src), Some(dst)) = (normals_in, normals.as_mut()) {
                 let mut n = [0f32; 3];
-                for &(rr, cc) in &block {
+                for &(rr, cc) in &valid {
                     let m = src.normal(rr, cc);
                     for k in 0..3 {
                         n[k] += m[k];
@@ -99,7 +108,7 @@ mod tests {
     }
 
     #[test]
-    fn blocks_average_agreeing_depths_and_drop_edges_and_holes() {
+    fn blocks_average_agreeing_depths_keep_holes_and_drop_edges() {
         // Left half near 10 m, right half at 20 m, a hole at (1, 1); the edge falls inside block column 2.
         let m = maps(10, 4, |r, c| {
             if (r, c) == (1, 1) {
@@ -112,7 +121,9 @@ mod tests {
         });
         let half = halve(&m);
         assert_eq!((half.width(), half.height()), (5, 2));
-        assert_eq!(half.depth.depth(0, 0), 0.0, "block with a hole");
+        // The block with a hole keeps its three depths' harmonic mean.
+        let three = 3.0 / (1.0 / 10.0f32 + 1.0 / 10.01 + 1.0 / 10.0);
+        assert!((half.depth.depth(0, 0) - three).abs() < 1e-4, "block with a hole: {}", half.depth.depth(0, 0));
         assert!((half.depth.depth(1, 0) - 10.005).abs() < 1e-4);
         assert!((half.depth.depth(0, 1) - 10.025).abs() < 1e-4);
         assert_eq!(half.depth.depth(0, 2), 0.0, "block across the depth edge");

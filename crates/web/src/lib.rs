@@ -3,6 +3,7 @@
 //! the binary. Every file it touches is named by a frame of the scene, never by a request path.
 pub mod api;
 pub mod assets;
+pub mod assist;
 pub mod coarse;
 pub mod project;
 pub mod render;

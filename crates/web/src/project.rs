@@ -1,12 +1,8 @@
 //! The project as the server sees it: the scene, label files, review states and the out/ folder.
 //! Paths are always built from a frame's stem as the scene names it.
 use anyhow::Context;
-use planeforge_core::detect::{self, DetectSettings};
-use planeforge_core::fit::fit_region;
-use planeforge_core::labels::raster::{rasterise, LabelledPlane, Mask};
 use planeforge_core::labels::LabelFile;
 use planeforge_core::out::{OutWriter, PLANES_DIR, SEGMENTATION_DIR};
-use planeforge_core::plane::Plane;
 use planeforge_core::propagate::{self, load_key_labels, FrameMaps, FrameSource, SceneSource};
 use planeforge_core::records::FramePlanes;
 use planeforge_core::scale::{self, Metric};
@@ -34,6 +30,8 @@ pub struct Project {
     /// Click-to-fit and "propose planes" work on maps halved down to this many pixels (see
     /// [`crate::coarse`]); saved labels are fitted in the full maps.
     pub proposal_max_pixels: usize,
+    /// Caches of the assisted-labelling routes.
+    pub(crate) assist: crate::assist::Caches,
 }
 
 /// Default of [`Project::proposal_max_pixels`]: 1280×720 maps are grown in at 640×360.
@@ -66,21 +64,6 @@ pub struct ReviewFile {
 }
 
 pub const REVIEW_STATES: [&str; 3] = ["accepted", "rejected", "needs_review"];
-
-/// A plane fitted for a region or a seed.
-#[derive(Serialize, Debug, Clone)]
-pub struct FitAnswer {
-    /// Camera-frame plane [nx, ny, nz, d] (metres).
-    pub plane_cam: [f64; 4],
-    /// World plane [nx, ny, nz, d] (metric world of the project).
-    pub plane_world: [f64; 4],
-    pub inlier_ratio: f64,
-    pub rms_m: f64,
-    /// Area of the region, image pixels.
-    pub pixels: usize,
-    /// Outline polygons in image pixel coordinates (seed and proposal fits).
-    pub polygons: Vec<Vec<[f64; 2]>>,
-}
 
 /// A plane as the key frames of the whole sequence name it (plane ids are sequence-wide).
 #[derive(Serialize, Debug, Clone)]
@@ -131,6 +114,7 @@ impl Project {
             maps_cache: Mutex::new(VecDeque::new()),
             coarse_cache: Mutex::new(VecDeque::new()),
             proposal_max_pixels: PROPOSAL_MAX_PIXELS,
+            assist: Default::default(),
         })
     }
 
@@ -306,85 +290,6 @@ impl Project {
         })
     }
 
-    /// Plane growing and proposals as the project's fit settings configure them.
-    pub fn detect_settings(&self) -> DetectSettings {
-        DetectSettings {
-            max_depth_m: self.settings.fit.max_depth_m,
-            seed: self.settings.fit.seed,
-            ..DetectSettings::default()
-        }
-    }
-
-    fn answer(&self, index: usize, maps: &FrameMaps, plane_cam: &Plane, mask: &Mask, outline: bool) -> FitAnswer {
-        let f = &self.scene.frames[index];
-        let pose = self.metric.pose(&f.cam_from_world);
-        let world = plane_cam.to_world(&pose);
-        let stats = fit_region(mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings.fit).ok();
-        let (sx, sy) = (f.camera.width as f64 / maps.width() as f64, f.camera.height as f64 / maps.height() as f64);
-        let polygons = if outline {
-            detect::mask_to_polygons(mask)
-                .into_iter()
-                .map(|p| p.into_iter().map(|[x, y]| [x * sx, y * sy]).collect())
-                .collect()
-        } else {
-            Vec::new()
-        };
-        FitAnswer {
-            plane_cam: plane_cam.to_array(),
-            plane_world: world.to_array(),
-            inlier_ratio: stats.as_ref().map_or(0.0, |s| s.inlier_ratio),
-            rms_m: stats.as_ref().map_or(0.0, |s| s.rms),
-            // In image pixels, whatever the map's resolution.
-            pixels: (mask.count() as f64 * sx * sy).round() as usize,
-            polygons,
-        }
-    }
-
-    /// Click-to-fit: the plane grown from the image pixel (x, y).
-    pub fn fit_seed(&self, index: usize, x: f64, y: f64) -> anyhow::Result<Option<FitAnswer>> {
-        let Some(maps) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let f = &self.scene.frames[index];
-        let c = (x / f.camera.width as f64 * maps.width() as f64).floor();
-        let r = (y / f.camera.height as f64 * maps.height() as f64).floor();
-        if !(c >= 0.0 && r >= 0.0) {
-            return Ok(None);
-        }
-        let seed = (c as usize, r as usize);
-        let grown =
-            detect::grow_from_seed(&maps.depth, maps.normals.as_ref(), &maps.camera, seed, &self.detect_settings());
-        Ok(grown.map(|(plane, mask)| self.answer(index, &maps, &plane, &mask, true)))
-    }
-
-    /// The plane of polygons (image pixels) minus holes.
-    pub fn fit_polygons(
-        &self,
-        index: usize,
-        regions: Vec<Vec<[f64; 2]>>,
-        holes: Vec<Vec<[f64; 2]>>,
-    ) -> anyhow::Result<Result<FitAnswer, String>> {
-        let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let f = &self.scene.frames[index];
-        let lp = LabelledPlane { plane_id: 0, class: String::new(), regions, holes };
-        let mask = rasterise(&lp, f.camera.width as u32, f.camera.height as u32, maps.width(), maps.height());
-        match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings.fit) {
-            Ok(fit) => Ok(Ok(self.answer(index, &maps, &fit.plane_cam, &mask, false))),
-            Err(e) => Ok(Err(e.to_string())),
-        }
-    }
-
-    /// The dominant planes of a frame, largest first.
-    pub fn propose(&self, index: usize, max_planes: usize) -> anyhow::Result<Vec<FitAnswer>> {
-        let Some(maps) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let found = detect::propose_planes(
-            &maps.depth,
-            maps.normals.as_ref(),
-            &maps.camera,
-            max_planes,
-            &self.detect_settings(),
-        );
-        Ok(found.iter().map(|(p, m)| self.answer(index, &maps, p, m, true)).collect())
-    }
-
     /// Propagates every key frame's planes to the frames `index` reaches (and `index` itself).
     pub fn propagate_from(&self, index: usize) -> anyhow::Result<serde_json::Value> {
         let src = self.source();
@@ -423,32 +328,6 @@ impl Project {
 
     pub fn quality(&self, index: usize) -> Option<FramePlanes> {
         std::fs::read(self.planes_path(index)).ok().and_then(|b| serde_json::from_slice(&b).ok())
-    }
-
-    /// The propagated planes of a frame as a label file of outline polygons (for "fix").
-    pub fn propagated_labels(&self, index: usize) -> anyhow::Result<Option<LabelFile>> {
-        let Some(q) = self.quality(index) else { return Ok(None) };
-        let Ok(img) = image::open(self.segmentation_path(index)) else { return Ok(None) };
-        let seg = img.to_luma8();
-        let f = &self.scene.frames[index];
-        let (sx, sy) = (f.camera.width as f64 / seg.width() as f64, f.camera.height as f64 / seg.height() as f64);
-        let mut file = self.empty_labels(index);
-        for l in &q.labels {
-            let mut mask = Mask::new(seg.width() as usize, seg.height() as usize);
-            for (x, y, v) in seg.enumerate_pixels() {
-                if v.0[0] as u32 == l.label {
-                    mask.set(y as usize, x as usize, true);
-                }
-            }
-            let class = l.class.clone().unwrap_or_else(|| "plane".to_string());
-            for poly in detect::mask_to_polygons(&mask) {
-                let pts = poly.into_iter().map(|[x, y]| [x * sx, y * sy]).collect();
-                let mut shape = planeforge_core::labels::Shape::region(&class, l.plane_id, pts);
-                shape.source = Some("corrected".to_string());
-                file.shapes.push(shape);
-            }
-        }
-        Ok(Some(file))
     }
 
     pub fn segmentation_path(&self, index: usize) -> PathBuf {

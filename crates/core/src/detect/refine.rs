@@ -37,11 +37,14 @@ pub struct RefineSettings {
     pub off_factor: f64,
     /// A click's flood stops at this many pixels. Default: a quarter of the frame.
     pub flood_max_share: f64,
+    /// A region reaches the frame's edge through pixels without depth over at most this share of
+    /// the frame's height (top and bottom) or width (left and right). Default 0.03.
+    pub edge_reach_share: f64,
 }
 
 impl Default for RefineSettings {
     fn default() -> Self {
-        RefineSettings { band_px: 4, soft_px: 2, off_factor: 3.0, flood_max_share: 0.25 }
+        RefineSettings { band_px: 4, soft_px: 2, off_factor: 3.0, flood_max_share: 0.25, edge_reach_share: 0.03 }
     }
 }
 
@@ -95,6 +98,17 @@ impl ImageGrid {
 
     pub fn gradient(&self, i: usize) -> u8 {
         self.grad[i]
+    }
+
+    /// The `w` × `h` part with its top-left corner at (x0, y0).
+    fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> ImageGrid {
+        let pick = |r: usize, c: usize| (y0 + r) * self.width + x0 + c;
+        ImageGrid {
+            width: w,
+            height: h,
+            rgb: (0..w * h).map(|i| self.rgb[pick(i / w, i % w)]).collect(),
+            grad: (0..w * h).map(|i| self.grad[pick(i / w, i % w)]).collect(),
+        }
     }
 }
 
@@ -204,6 +218,7 @@ pub fn refine(
     let taken = taken.filter(|t| t.width == w && t.height == h && t.data.len() == n);
     let is_taken = |i: usize| taken.is_some_and(|t| t.data[i]);
     let mut mask = upsample(coarse, w, h);
+    let mut bbox = Bbox::of(&mask);
     let flood_max = ((n as f64 * s.flood_max_share) as usize).max(1);
     // Negative floods are outside for good.
     let mut forced_out = vec![false; n];
@@ -222,6 +237,7 @@ pub fn refine(
             outcomes[k].pixels = got.len();
             for j in got {
                 mask.data[j] = true;
+                bbox.add(j % w, j / w);
             }
         } else {
             let got = flood(image, i, flood_max, |j| mask.data[j]);
@@ -232,21 +248,34 @@ pub fn refine(
             }
         }
     }
-    let dist = boundary_distance(&mask, s.band_px);
+    if bbox.is_empty() {
+        return Refined { mask, clicks: outcomes };
+    }
+    // A region that stops short of the frame's edge only because the depth runs out there (the
+    // sensor's lowest scan line, the top of the field of view) reaches the edge.
+    let free = |i: usize| !forced_out[i] && !is_taken(i) && geo.side(i) == Side::NoDepth;
+    reach_edges(&mut mask, &mut bbox, s.edge_reach_share, free);
+    // The band and the watershed only in the box around the region.
+    let win = bbox.widened(s.band_px + 2, w, h);
+    let (ww, wh) = (win.x1 - win.x0, win.y1 - win.y0);
+    let global = |li: usize| (win.y0 + li / ww) * w + win.x0 + li % ww;
+    let local = Mask { width: ww, height: wh, data: (0..ww * wh).map(|li| mask.data[global(li)]).collect() };
+    let dist = boundary_distance(&local, s.band_px);
     let band = s.band_px as u8;
-    let mut label = vec![UNKNOWN; n];
-    for i in 0..n {
-        label[i] = if forced_out[i] || is_taken(i) {
+    let mut label = vec![UNKNOWN; ww * wh];
+    for (li, l) in label.iter_mut().enumerate() {
+        let i = global(li);
+        *l = if forced_out[i] || is_taken(i) {
             OUT
-        } else if dist[i] > band {
-            if mask.data[i] {
+        } else if dist[li] > band {
+            if local.data[li] {
                 IN
             } else {
                 OUT
             }
-        } else if dist[i] > s.soft_px as u8 {
+        } else if dist[li] > s.soft_px as u8 {
             // Depth decides where it is clear; the image decides the rest of the band.
-            match (mask.data[i], geo.side(i)) {
+            match (local.data[li], geo.side(i)) {
                 (true, Side::On) => IN,
                 (false, Side::Off) => OUT,
                 _ => UNKNOWN,
@@ -255,9 +284,90 @@ pub fn refine(
             UNKNOWN
         };
     }
-    watershed(&mut label, image, w, h);
-    let out = Mask { width: w, height: h, data: label.iter().map(|&l| l == IN).collect() };
+    watershed(&mut label, &image.crop(win.x0, win.y0, ww, wh), ww, wh);
+    let mut out = Mask::new(w, h);
+    for (li, &l) in label.iter().enumerate() {
+        out.data[global(li)] = l == IN;
+    }
     Refined { mask: out, clicks: outcomes }
+}
+
+/// A pixel box [x0, x1) × [y0, y1).
+#[derive(Clone, Copy, Debug)]
+struct Bbox {
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+}
+
+impl Bbox {
+    fn empty() -> Bbox {
+        Bbox { x0: usize::MAX, y0: usize::MAX, x1: 0, y1: 0 }
+    }
+    fn of(m: &Mask) -> Bbox {
+        let mut b = Bbox::empty();
+        for r in 0..m.height {
+            let row = &m.data[r * m.width..(r + 1) * m.width];
+            if let (Some(first), Some(last)) = (row.iter().position(|&v| v), row.iter().rposition(|&v| v)) {
+                b.add(first, r);
+                b.add(last, r);
+            }
+        }
+        b
+    }
+    fn is_empty(&self) -> bool {
+        self.x1 <= self.x0 || self.y1 <= self.y0
+    }
+    fn add(&mut self, x: usize, y: usize) {
+        self.x0 = self.x0.min(x);
+        self.y0 = self.y0.min(y);
+        self.x1 = self.x1.max(x + 1);
+        self.y1 = self.y1.max(y + 1);
+    }
+    fn widened(&self, by: usize, w: usize, h: usize) -> Bbox {
+        Bbox {
+            x0: self.x0.saturating_sub(by),
+            y0: self.y0.saturating_sub(by),
+            x1: (self.x1 + by).min(w),
+            y1: (self.y1 + by).min(h),
+        }
+    }
+}
+
+/// Extends the region to each edge of the frame along rows and columns where at most
+/// `share`·(that side's length) pixels, all `free`, separate it from the edge.
+fn reach_edges(mask: &mut Mask, bbox: &mut Bbox, share: f64, free: impl Fn(usize) -> bool) {
+    let (w, h) = (mask.width, mask.height);
+    let reach_v = ((share * h as f64) as usize).max(1);
+    let reach_h = ((share * w as f64) as usize).max(1);
+    // (line count, gap limit, pixel at (line, k) where k counts from the edge inwards)
+    let sides: [(usize, usize, Box<dyn Fn(usize, usize) -> usize>); 4] = [
+        (w, reach_v, Box::new(move |c, k| (h - 1 - k) * w + c)),
+        (w, reach_v, Box::new(move |c, k| k * w + c)),
+        (h, reach_h, Box::new(move |r, k| r * w + k)),
+        (h, reach_h, Box::new(move |r, k| r * w + w - 1 - k)),
+    ];
+    let mut filled = Vec::new();
+    for (lines, reach, at) in &sides {
+        for line in 0..*lines {
+            let len = if *lines == w { h } else { w };
+            for k in 0..=(*reach).min(len - 1) {
+                let i = at(line, k);
+                if mask.data[i] {
+                    filled.extend((0..k).map(|j| at(line, j)));
+                    break;
+                }
+                if !free(i) {
+                    break;
+                }
+            }
+        }
+    }
+    for i in filled {
+        mask.data[i] = true;
+        bbox.add(i % w, i / w);
+    }
 }
 
 /// Nearest-neighbour upsampling to `w` × `h`.
@@ -266,9 +376,16 @@ pub fn upsample(m: &Mask, w: usize, h: usize) -> Mask {
     if m.width == 0 || m.height == 0 || m.data.len() != m.width * m.height {
         return out;
     }
-    for r in 0..h {
+    let b = Bbox::of(m);
+    if b.is_empty() {
+        return out;
+    }
+    // Full rows and columns whose source lies in the box.
+    let (r0, r1) = (b.y0 * h / m.height, (b.y1 * h).div_ceil(m.height).min(h));
+    let (c0, c1) = (b.x0 * w / m.width, (b.x1 * w).div_ceil(m.width).min(w));
+    for r in r0..r1 {
         let rr = (r * m.height / h).min(m.height - 1);
-        for c in 0..w {
+        for c in c0..c1 {
             let cc = (c * m.width / w).min(m.width - 1);
             out.data[r * w + c] = m.data[rr * m.width + cc];
         }
@@ -584,5 +701,33 @@ mod tests {
         // A positive click on the box is off the plane and adds nothing.
         let boxed = run(&[Click { col: 35, row: 20, positive: true, grown: false }]);
         assert!(boxed.clicks[0].off_plane && boxed.clicks[0].pixels == 0);
+    }
+
+    #[test]
+    fn a_region_reaches_the_frame_edge_across_missing_depth() {
+        // 200 × 100 wall; the bottom 4 rows have no depth, except an off-plane pixel in column 50.
+        let (w, h) = (200, 100);
+        let (mut depth, img, plane) = wall(w, h, 1000);
+        for r in 96..h {
+            for c in 0..w {
+                depth.0.data[r * w + c] = 0.0;
+            }
+        }
+        depth.0.data[98 * w + 50] = 3.0;
+        let grid = ImageGrid::new(&img, w, h);
+        let mut coarse = Mask::new(w / 2, h / 2);
+        for r in 20..48 {
+            for c in 10..90 {
+                coarse.set(r, c, true);
+            }
+        }
+        let s = RefineSettings { band_px: 0, soft_px: 0, edge_reach_share: 0.05, ..RefineSettings::default() };
+        let out = refine(&coarse, &plane, &depth, &camera(w, h), &grid, &[], None, &DetectSettings::default(), &s);
+        assert!(out.mask.get(99, 100) && out.mask.get(96, 30), "the gap to the bottom edge is filled");
+        assert!(!out.mask.get(99, 50) && !out.mask.get(96, 50), "not past a pixel off the plane");
+        let near = RefineSettings { edge_reach_share: 0.03, ..s };
+        let out = refine(&coarse, &plane, &depth, &camera(w, h), &grid, &[], None, &DetectSettings::default(), &near);
+        assert!(!out.mask.get(99, 100), "a gap wider than the reach stays");
+        assert!(!out.mask.get(99, 10), "only below the region");
     }
 }

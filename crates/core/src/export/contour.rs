@@ -202,7 +202,8 @@ pub struct Outline {
     pub tolerance_px: f64,
     /// Regions smaller than this (pixels) are dropped and holes smaller than this are filled.
     pub min_area_px: usize,
-    /// Regions smaller than this share of the mask's largest region are dropped.
+    /// Regions smaller than this share of the mask's largest region are dropped, and holes
+    /// smaller than it are filled.
     pub min_share: f64,
     /// At most this many regions, the largest.
     pub max_regions: usize,
@@ -213,7 +214,7 @@ pub struct Outline {
 
 impl Default for Outline {
     fn default() -> Self {
-        Outline { tolerance_px: 1.0, min_area_px: 24, min_share: 0.002, max_regions: 10, max_vertices: 200 }
+        Outline { tolerance_px: 1.0, min_area_px: 24, min_share: 0.005, max_regions: 10, max_vertices: 200 }
     }
 }
 
@@ -274,7 +275,8 @@ pub fn despeckle(mask: &Mask, o: &Outline) -> (Mask, OutlineCleanup) {
             border[label[i] as usize] = true;
         }
     }
-    let fill: Vec<bool> = sizes.iter().zip(&border).map(|(&s, &b)| !b && s < o.min_area_px).collect();
+    let small = (o.min_area_px as f64).max(o.min_share * largest as f64);
+    let fill: Vec<bool> = sizes.iter().zip(&border).map(|(&s, &b)| !b && (s as f64) < small).collect();
     stats.holes_filled = fill.iter().filter(|&&f| f).count();
     for (v, &l) in out.data.iter_mut().zip(&label) {
         if l != u32::MAX && fill[l as usize] {
