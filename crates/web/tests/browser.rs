@@ -42,6 +42,14 @@ fn label_ui_in_headless_chromium() {
     let dir = tempfile::tempdir().unwrap();
     common::street(dir.path(), 6);
     let addr = common::serve(dir.path());
+    // A bare street: no labels, no normal maps.
+    let bare = tempfile::tempdir().unwrap();
+    common::street(bare.path(), 3);
+    for e in std::fs::read_dir(bare.path().join("labels")).unwrap() {
+        std::fs::remove_file(e.unwrap().path()).unwrap();
+    }
+    std::fs::remove_dir_all(bare.path().join("colmap/stereo/normal_maps")).unwrap();
+    let bare_addr = common::serve(bare.path());
     let stem = "000001";
     let gt: GtPlanes = serde_json::from_slice(&std::fs::read(dir.path().join("gt/planes.json")).unwrap()).unwrap();
     let seg = image::open(dir.path().join(format!("gt/segmentation/{stem}.png"))).unwrap().to_luma16();
@@ -70,6 +78,10 @@ fn label_ui_in_headless_chromium() {
         "road_plane": road_plane,
         "stem": stem,
         "seed": [x as f64 + 0.5, y as f64 + 0.5],
+        "negative": [x as f64 - 29.5, y as f64 + 0.5],
+        "facade_seed": [165.5, 30.5],
+        "key_stem": "000000",
+        "key_index": 0,
         "gt_normal": plane.n,
         "review_stem": "000002",
     });
@@ -77,6 +89,7 @@ fn label_ui_in_headless_chromium() {
     let out = Command::new("node")
         .arg(driver_dir().join("label.js"))
         .arg(format!("http://{addr}/"))
+        .arg(format!("http://{bare_addr}/"))
         .arg(&shots)
         .arg(spec.to_string())
         .current_dir(driver_dir())

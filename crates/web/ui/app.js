@@ -334,6 +334,7 @@ const outlineOnly = () => $('ov-outline').checked;
 // HANDLE_CAP of them; the rest are reachable by zooming in.
 function drawHandles(list) {
   let n = 0;
+  S.handlesDrawn = 0;
   const w = canvas.width / devicePixelRatio, h = canvas.height / devicePixelRatio;
   ctx.lineWidth = 1;
   for (const s of list) {
@@ -343,6 +344,7 @@ function drawHandles(list) {
       if (x < -4 || y < -4 || x > w + 4 || y > h + 4) continue;
       if (last && Math.hypot(x - last[0], y - last[1]) < HANDLE_GAP_PX) continue;
       if (++n > HANDLE_CAP) return;
+      S.handlesDrawn = n;
       last = [x, y];
       ctx.fillStyle = '#fff'; ctx.strokeStyle = '#000';
       ctx.fillRect(x - 2, y - 2, 4, 4); ctx.strokeRect(x - 2.5, y - 2.5, 5, 5);
@@ -474,7 +476,7 @@ function refreshSide() {
     const cls = classOf(id);
     for (const c of new Set([...CLASSES, cls])) { const o = document.createElement('option'); o.value = o.textContent = c; if (c === cls) o.selected = true; sel.appendChild(o); }
     sel.onclick = (e) => e.stopPropagation();
-    sel.onchange = () => { S.planes.set(id, { ...(S.planes.get(id) || {}), cls: sel.value }); edit(() => shapes().forEach((s) => { if (planeOf(s) === id) s.label = sel.value; })); backToCanvas(); };
+    sel.onchange = () => { S.current = id; S.planes.set(id, { ...(S.planes.get(id) || {}), cls: sel.value }); edit(() => shapes().forEach((s) => { if (planeOf(s) === id) s.label = sel.value; })); backToCanvas(); };
     li.appendChild(sel);
     const mine = shapes().filter((s) => planeOf(s) === id);
     const info = document.createElement('span'); info.className = 'fit';
@@ -1072,9 +1074,17 @@ function setCurrentClass(cls) {
 window.addEventListener('keydown', (e) => {
   const k = e.key, ctrl = e.ctrlKey || e.metaKey;
   // Save works from anywhere, the browser's "save page" never.
-  if (ctrl && (k === 's' || k === 'S')) { e.preventDefault(); save(); return; }
+  if (ctrl && (k === 's' || k === 'S')) { e.preventDefault(); backToCanvas(); save(); return; }
   const t = e.target;
-  if (t.tagName === 'SELECT' || (t.tagName === 'INPUT' && t.type !== 'checkbox')) { if (k === 'Escape') backToCanvas(); return; }
+  // A dropdown keeps its keys; sliders and check boxes keep the keys they move with, the rest
+  // are shortcuts (and give the keys back to the canvas).
+  if (t.tagName === 'SELECT') { if (k === 'Escape') backToCanvas(); return; }
+  if (t.tagName === 'INPUT') {
+    const own = t.type === 'checkbox' ? [' '] : ['ArrowLeft', 'ArrowRight', 'ArrowUp', 'ArrowDown', 'Home', 'End', 'PageUp', 'PageDown'];
+    if (own.includes(k)) return;
+    if (t.type !== 'checkbox' && t.type !== 'range') return;
+    backToCanvas();
+  }
   if (S.asking && !ctrl) {
     e.preventDefault();
     if (k === 'Enter') pickChosen();
