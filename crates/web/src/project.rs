@@ -13,6 +13,8 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+pub use crate::assist::FitAnswer;
+
 pub const REVIEW_FILE: &str = "review.json";
 
 pub struct Project {
