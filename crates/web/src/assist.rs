@@ -159,24 +159,8 @@ fn outline_in_image(mask: &Mask, sx: f64, sy: f64, base: Outline) -> Polygons {
         min_area_px: ((base.min_area_px as f64 / per).ceil() as usize).max(1),
         ..base
     };
-    // Outlined in the box around the mask with a pixel of margin (where the frame allows): the
-    // same rings, without walking the whole frame.
-    let (w, h) = (mask.width, mask.height);
-    let rows: Vec<usize> = (0..h).filter(|&r| mask.data[r * w..(r + 1) * w].iter().any(|&v| v)).collect();
-    let (Some(&r0), Some(&r1)) = (rows.first(), rows.last()) else { return Polygons::default() };
-    let c0 = (r0..=r1).filter_map(|r| mask.data[r * w..(r + 1) * w].iter().position(|&v| v)).min().unwrap_or(0);
-    let c1 = (r0..=r1).filter_map(|r| mask.data[r * w..(r + 1) * w].iter().rposition(|&v| v)).max().unwrap_or(w - 1);
-    let (x0, y0) = (c0.saturating_sub(1), r0.saturating_sub(1));
-    let (x1, y1) = ((c1 + 2).min(w), (r1 + 2).min(h));
-    let crop = Mask {
-        width: x1 - x0,
-        height: y1 - y0,
-        data: (y0..y1).flat_map(|r| mask.data[r * w + x0..r * w + x1].iter().copied()).collect(),
-    };
-    let (p, _) = contour::outline(&crop, &o);
-    let (ox, oy) = (x0 as f64, y0 as f64);
-    let scale =
-        |ring: Vec<[f64; 2]>| ring.into_iter().map(|[x, y]| [round2((x + ox) * sx), round2((y + oy) * sy)]).collect();
+    let (p, _) = contour::outline(mask, &o);
+    let scale = |ring: Vec<[f64; 2]>| ring.into_iter().map(|[x, y]| [round2(x * sx), round2(y * sy)]).collect();
     Polygons { regions: p.regions.into_iter().map(scale).collect(), holes: p.holes.into_iter().map(scale).collect() }
 }
 

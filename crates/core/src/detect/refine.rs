@@ -20,8 +20,8 @@ use crate::fit::camera_for_map;
 use crate::labels::raster::Mask;
 use crate::plane::Plane;
 use image::RgbImage;
-use nalgebra::Vector2;
-use planeforge_colmap::{Camera, DepthMap};
+use nalgebra::{Vector2, Vector3};
+use planeforge_colmap::{Camera, CameraModel, DepthMap};
 
 /// Settings of the refinement (pixels of the full-resolution depth map).
 #[derive(Clone, Debug, PartialEq)]
@@ -102,13 +102,14 @@ impl ImageGrid {
 
     /// The `w` × `h` part with its top-left corner at (x0, y0).
     fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> ImageGrid {
-        let pick = |r: usize, c: usize| (y0 + r) * self.width + x0 + c;
-        ImageGrid {
-            width: w,
-            height: h,
-            rgb: (0..w * h).map(|i| self.rgb[pick(i / w, i % w)]).collect(),
-            grad: (0..w * h).map(|i| self.grad[pick(i / w, i % w)]).collect(),
+        let mut rgb = Vec::with_capacity(w * h);
+        let mut grad = Vec::with_capacity(w * h);
+        for r in y0..y0 + h {
+            let i = r * self.width + x0;
+            rgb.extend_from_slice(&self.rgb[i..i + w]);
+            grad.extend_from_slice(&self.grad[i..i + w]);
         }
+        ImageGrid { width: w, height: h, rgb, grad }
     }
 }
 
@@ -154,6 +155,8 @@ enum Side {
 struct Geometry<'a> {
     depth: &'a DepthMap,
     camera: Camera,
+    /// (fx, fy, cx, cy) when rays need no undistortion.
+    pinhole: Option<(f64, f64, f64, f64)>,
     plane: &'a Plane,
     rel: f64,
     abs: f64,
@@ -169,8 +172,13 @@ impl Geometry<'_> {
         if !(z > 0.0 && z.is_finite() && z <= self.max_depth) {
             return Side::NoDepth;
         }
-        let Ok(ray) = self.camera.unproject(&Vector2::new(c as f64 + 0.5, r as f64 + 0.5)) else {
-            return Side::NoDepth;
+        let (x, y) = (c as f64 + 0.5, r as f64 + 0.5);
+        let ray = match self.pinhole {
+            Some((fx, fy, cx, cy)) => Vector3::new((x - cx) / fx, (y - cy) / fy, 1.0),
+            None => match self.camera.unproject(&Vector2::new(x, y)) {
+                Ok(ray) => ray,
+                Err(_) => return Side::NoDepth,
+            },
         };
         let dist = (self.plane.n.dot(&(ray * z)) + self.plane.d).abs();
         let tol = self.rel * z + self.abs;
@@ -206,9 +214,14 @@ pub fn refine(
         return Refined { mask: upsample(coarse, w, h), clicks: outcomes };
     }
     let scale = if detect.scale > 0.0 && detect.scale.is_finite() { detect.scale } else { 1.0 };
+    let camera = camera_for_map(camera, w, h);
+    let pinhole = matches!(camera.model, CameraModel::Pinhole | CameraModel::SimplePinhole)
+        .then(|| camera.focal_principal().ok())
+        .flatten();
     let geo = Geometry {
         depth,
-        camera: camera_for_map(camera, w, h),
+        camera,
+        pinhole,
         plane,
         rel: detect.threshold_rel,
         abs: detect.threshold_abs_m / scale,
@@ -259,7 +272,10 @@ pub fn refine(
     let win = bbox.widened(s.band_px + 2, w, h);
     let (ww, wh) = (win.x1 - win.x0, win.y1 - win.y0);
     let global = |li: usize| (win.y0 + li / ww) * w + win.x0 + li % ww;
-    let local = Mask { width: ww, height: wh, data: (0..ww * wh).map(|li| mask.data[global(li)]).collect() };
+    let mut local = Mask { width: ww, height: wh, data: Vec::with_capacity(ww * wh) };
+    for r in win.y0..win.y1 {
+        local.data.extend_from_slice(&mask.data[r * w + win.x0..r * w + win.x1]);
+    }
     let dist = boundary_distance(&local, s.band_px);
     let band = s.band_px as u8;
     let mut label = vec![UNKNOWN; ww * wh];
@@ -286,8 +302,11 @@ pub fn refine(
     }
     watershed(&mut label, &image.crop(win.x0, win.y0, ww, wh), ww, wh);
     let mut out = Mask::new(w, h);
-    for (li, &l) in label.iter().enumerate() {
-        out.data[global(li)] = l == IN;
+    for (lr, row) in label.chunks(ww).enumerate() {
+        let i = (win.y0 + lr) * w + win.x0;
+        for (o, &l) in out.data[i..i + ww].iter_mut().zip(row) {
+            *o = l == IN;
+        }
     }
     Refined { mask: out, clicks: outcomes }
 }
@@ -593,8 +612,6 @@ fn watershed(label: &mut [u8], image: &ImageGrid, w: usize, h: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
-    use planeforge_colmap::CameraModel;
 
     fn camera(w: usize, h: usize) -> Camera {
         Camera {

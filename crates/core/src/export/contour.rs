@@ -233,9 +233,36 @@ pub struct OutlineCleanup {
 /// passes are moved 0.05 px apart, into their own pixels, so the ring does not touch itself and
 /// no pixel centre changes side.
 pub fn outline(mask: &Mask, o: &Outline) -> (Polygons, OutlineCleanup) {
-    let (clean, stats) = despeckle(mask, o);
+    // Worked out in the box around the mask with a pixel of margin where the frame allows: the
+    // same rings, without walking the whole frame.
+    let (w, h) = (mask.width, mask.height);
+    if mask.data.len() != w * h {
+        return (Polygons::default(), OutlineCleanup::default());
+    }
+    let rows: Vec<usize> = (0..h).filter(|&r| mask.data[r * w..(r + 1) * w].iter().any(|&v| v)).collect();
+    let (Some(&r0), Some(&r1)) = (rows.first(), rows.last()) else {
+        return (Polygons::default(), OutlineCleanup::default());
+    };
+    let row = |r: usize| &mask.data[r * w..(r + 1) * w];
+    let c0 = (r0..=r1).filter_map(|r| row(r).iter().position(|&v| v)).min().unwrap_or(0);
+    let c1 = (r0..=r1).filter_map(|r| row(r).iter().rposition(|&v| v)).max().unwrap_or(w - 1);
+    let (x0, y0) = (c0.saturating_sub(1), r0.saturating_sub(1));
+    let (x1, y1) = ((c1 + 2).min(w), (r1 + 2).min(h));
+    let mut crop = Mask { width: x1 - x0, height: y1 - y0, data: Vec::with_capacity((x1 - x0) * (y1 - y0)) };
+    for r in y0..y1 {
+        crop.data.extend_from_slice(&row(r)[x0..x1]);
+    }
+    let (clean, stats) = despeckle(&crop, o);
     let rings = trace(&clean);
-    let polys = assemble(&rings, |r| simplify_ring(&separate_pinches(&r.pts), o.tolerance_px, o.max_vertices));
+    let (ox, oy) = (x0 as f64, y0 as f64);
+    let polys = assemble(&rings, |r| {
+        let mut ring = simplify_ring(&separate_pinches(&r.pts), o.tolerance_px, o.max_vertices);
+        for p in &mut ring {
+            p[0] += ox;
+            p[1] += oy;
+        }
+        ring
+    });
     (polys, stats)
 }
 
@@ -293,6 +320,8 @@ fn components(w: usize, h: usize, on: impl Fn(usize) -> bool, eight: bool) -> (V
     let mut label = vec![u32::MAX; w * h];
     let mut sizes = Vec::new();
     let mut stack = Vec::new();
+    const STEPS: [(isize, isize); 8] = [(0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+    let steps = if eight { &STEPS[..] } else { &STEPS[..4] };
     for start in 0..w * h {
         if label[start] != u32::MAX || !on(start) {
             continue;
@@ -303,16 +332,19 @@ fn components(w: usize, h: usize, on: impl Fn(usize) -> bool, eight: bool) -> (V
         let mut n = 0usize;
         while let Some(i) = stack.pop() {
             n += 1;
-            let (r, c) = ((i / w) as isize, (i % w) as isize);
-            for (dr, dc) in [(0isize, 1isize), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
-                .into_iter()
-                .take(if eight { 8 } else { 4 })
-            {
-                let (rr, cc) = (r + dr, c + dc);
-                if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
-                    continue;
-                }
-                let j = rr as usize * w + cc as usize;
+            let (r, c) = (i / w, i % w);
+            // Interior pixels skip the bounds checks.
+            let inner = r > 0 && c > 0 && r + 1 < h && c + 1 < w;
+            for &(dr, dc) in steps {
+                let j = if inner {
+                    (i as isize + dr * w as isize + dc) as usize
+                } else {
+                    let (rr, cc) = (r as isize + dr, c as isize + dc);
+                    if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                        continue;
+                    }
+                    rr as usize * w + cc as usize
+                };
                 if label[j] == u32::MAX && on(j) {
                     label[j] = id;
                     stack.push(j);
