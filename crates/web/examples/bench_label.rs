@@ -295,6 +295,32 @@ fn main() -> anyhow::Result<()> {
         serde_json::json!({"bench": "label.propose_planes", "width": w, "height": h, "median_ms": median(propose),
             "cpu_median_ms": median(propose_cpu), "planes": found.len(), "max_planes": 8, "target_ms": 200})
     );
+    // Where its time goes: the detection in the halved maps alone, then with each proposal's
+    // statistics and outline (no refinement); the rest of the full run is the refinement.
+    {
+        let maps = project.proposal_maps(0)?.ok_or_else(|| anyhow::anyhow!("no depth map"))?;
+        let detect = project.detect_settings();
+        let (mut det, mut det_cpu, mut unrefined, mut unrefined_cpu) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..5 {
+            let (t, c) = (Instant::now(), cpu_ms());
+            let n =
+                planeforge_core::detect::propose_planes(&maps.depth, maps.normals.as_ref(), &maps.camera, 8, &detect)
+                    .len();
+            det.push(t.elapsed().as_secs_f64() * 1e3);
+            det_cpu.push(cpu_ms() - c);
+            anyhow::ensure!(n > 0, "nothing detected");
+            let (t, c) = (Instant::now(), cpu_ms());
+            project.propose_with(0, 8, &[], false)?;
+            unrefined.push(t.elapsed().as_secs_f64() * 1e3);
+            unrefined_cpu.push(cpu_ms() - c);
+        }
+        println!(
+            "{}",
+            serde_json::json!({"bench": "label.propose_planes_parts", "detect_median_ms": median(det),
+                "detect_cpu_median_ms": median(det_cpu), "unrefined_median_ms": median(unrefined),
+                "unrefined_cpu_median_ms": median(unrefined_cpu), "runs": 5})
+        );
+    }
     let first = found.first().ok_or_else(|| anyhow::anyhow!("nothing proposed"))?;
     // Its lower part labelled (below 80 % of the frame's height): the rest is proposed again,
     // as the same plane.
