@@ -265,6 +265,12 @@ async function main() {
     // Thumbnails: hovering a cell, and the scrubber.
     await page.hover(`#strip .cell[data-stem="${spec.review_stem}"]`);
     await page.waitForFunction(() => { const i = document.getElementById('thumb-img'); return !document.getElementById('thumb-pop').hidden && i.complete && i.naturalWidth > 0; });
+    const pop = await page.evaluate((s) => {
+      const b = document.getElementById('thumb-pop').getBoundingClientRect();
+      const c = document.querySelector(`#strip .cell[data-stem="${s}"]`).getBoundingClientRect();
+      return { inside: b.top >= 0 && b.bottom <= window.innerHeight, above: b.bottom <= c.top };
+    }, spec.review_stem);
+    check(pop.inside && pop.above, `the thumbnail is off screen or covers its cell: ${JSON.stringify(pop)}`);
     await page.mouse.move(5, 5);
 
     // A propagated frame: overlay and quality; Fix gives polygons a person can edit and leaves

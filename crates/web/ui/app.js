@@ -563,9 +563,10 @@ function showThumb(i, rect) {
   $('thumb-img').src = stemUrl('thumb.jpg', f);
   $('thumb-name').textContent = `${f.name} · ${f.state.replace('_', ' ')}`;
   pop.hidden = false;
-  const w = pop.offsetWidth || 164, h = pop.offsetHeight || 110;
+  // Anchored by its bottom edge above the cell: it grows upwards when the image arrives.
+  const w = pop.offsetWidth || 164;
   pop.style.left = `${Math.max(2, Math.min(rect.left + rect.width / 2 - w / 2, window.innerWidth - w - 2))}px`;
-  pop.style.top = `${Math.max(2, rect.top - h - 6)}px`;
+  pop.style.bottom = `${Math.max(2, window.innerHeight - rect.top + 6)}px`;
 }
 function hideThumb() { $('thumb-pop').hidden = true; }
 
