@@ -37,14 +37,16 @@ pub struct RefineSettings {
     pub off_factor: f64,
     /// A click's flood stops at this many pixels. Default: a quarter of the frame.
     pub flood_max_share: f64,
-    /// A region reaches the frame's edge through pixels without depth over at most this share of
-    /// the frame's height (top and bottom) or width (left and right). Default 0.03.
+    /// A region reaches the frame's edge through pixels without depth (or with depth on its
+    /// plane: the scan lines of sparse LiDAR) over at most this share of the frame's height (top
+    /// and bottom) or width (left and right). Default 0.1 (LiDAR leaves the bottom tenth of a
+    /// street frame with scan lines far apart).
     pub edge_reach_share: f64,
 }
 
 impl Default for RefineSettings {
     fn default() -> Self {
-        RefineSettings { band_px: 4, soft_px: 2, off_factor: 3.0, flood_max_share: 0.25, edge_reach_share: 0.03 }
+        RefineSettings { band_px: 4, soft_px: 2, off_factor: 3.0, flood_max_share: 0.25, edge_reach_share: 0.1 }
     }
 }
 
@@ -266,7 +268,7 @@ pub fn refine(
     }
     // A region that stops short of the frame's edge only because the depth runs out there (the
     // sensor's lowest scan line, the top of the field of view) reaches the edge.
-    let free = |i: usize| !forced_out[i] && !is_taken(i) && geo.side(i) == Side::NoDepth;
+    let free = |i: usize| !forced_out[i] && !is_taken(i) && geo.side(i) != Side::Off;
     reach_edges(&mut mask, &mut bbox, s.edge_reach_share, free);
     // The band and the watershed only in the box around the region.
     let win = bbox.widened(s.band_px + 2, w, h);
@@ -722,10 +724,11 @@ mod tests {
 
     #[test]
     fn a_region_reaches_the_frame_edge_across_missing_depth() {
-        // 200 × 100 wall; the bottom 4 rows have no depth, except an off-plane pixel in column 50.
+        // 200 × 100 wall; the bottom 4 rows have no depth but for a scan line on the wall (row
+        // 97), and an off-plane pixel in column 50.
         let (w, h) = (200, 100);
         let (mut depth, img, plane) = wall(w, h, 1000);
-        for r in 96..h {
+        for r in [96, 98, 99] {
             for c in 0..w {
                 depth.0.data[r * w + c] = 0.0;
             }
