@@ -47,6 +47,9 @@ pub struct FitAnswer {
     pub rms_m: f64,
     /// Area of the region, image pixels.
     pub pixels: usize,
+    /// False while the project's metric scale cannot be resolved (e.g. `camera_height` before a
+    /// road is labelled): then planes and errors are in model units.
+    pub metric: bool,
     /// Outline polygons in image pixel coordinates (click and proposal fits), simplified.
     pub polygons: Vec<Vec<[f64; 2]>>,
     /// Hole polygons of the outline (image pixels).
@@ -176,8 +179,8 @@ impl Project {
     /// Plane growing and proposals as the project's fit settings configure them.
     pub fn detect_settings(&self) -> DetectSettings {
         DetectSettings {
-            max_depth_m: self.settings.fit.max_depth_m,
-            seed: self.settings.fit.seed,
+            max_depth_m: self.settings().fit.max_depth_m,
+            seed: self.settings().fit.seed,
             ..DetectSettings::default()
         }
     }
@@ -189,7 +192,7 @@ impl Project {
                 return Ok(g.clone());
             }
         }
-        let path = self.image_path(index);
+        let path = self.image_path(index)?;
         let img = image::open(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?.to_rgb8();
         let grid = Arc::new(ImageGrid::new(&img, maps.width(), maps.height()));
         if let Ok(mut c) = self.assist.images.lock() {
@@ -219,11 +222,12 @@ impl Project {
         stats: (&Mask, &FrameMaps),
         outline: bool,
     ) -> FitAnswer {
-        let f = &self.scene.frames[index];
-        let pose = self.metric.pose(&f.cam_from_world);
+        let f = &self.scene().frames[index];
+        let metric = self.metric();
+        let pose = metric.clone().unwrap_or_else(|| self.labelling_metric()).pose(&f.cam_from_world);
         let world = plane_cam.to_world(&pose);
         let (sm, smaps) = stats;
-        let fit = fit_region(sm, &smaps.depth, smaps.normals.as_ref(), &smaps.camera, 1.0, &self.settings.fit).ok();
+        let fit = fit_region(sm, &smaps.depth, smaps.normals.as_ref(), &smaps.camera, 1.0, &self.settings().fit).ok();
         let (sx, sy) =
             (f.camera.width as f64 / mask_maps.width() as f64, f.camera.height as f64 / mask_maps.height() as f64);
         let polys = if outline { outline_in_image(mask, sx, sy, Outline::default()) } else { Polygons::default() };
@@ -234,6 +238,7 @@ impl Project {
             inlier_ratio: fit.as_ref().map_or(0.0, |s| s.inlier_ratio),
             rms_m: fit.as_ref().map_or(0.0, |s| s.rms),
             pixels: (mask.count() as f64 * sx * sy).round() as usize,
+            metric: metric.is_some(),
             polygons: polys.regions,
             holes: polys.holes,
             suggested_class: suggested_class(&cam),
@@ -252,7 +257,7 @@ impl Project {
     /// away.
     pub fn fit_prompted(&self, index: usize, prompt: &FitPrompt) -> anyhow::Result<Option<FitAnswer>> {
         let Some(coarse) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let f = &self.scene.frames[index];
+        let f = &self.scene().frames[index];
         let (iw, ih) = (f.camera.width as f64, f.camera.height as f64);
         let to_grid = |p: [f64; 2], w: usize, h: usize| -> Option<(usize, usize)> {
             let c = (p[0] / iw * w as f64).floor();
@@ -325,10 +330,10 @@ impl Project {
         holes: Vec<Vec<[f64; 2]>>,
     ) -> anyhow::Result<Result<FitAnswer, String>> {
         let Some(maps) = self.maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let f = &self.scene.frames[index];
+        let f = &self.scene().frames[index];
         let lp = LabelledPlane { plane_id: 0, class: String::new(), regions, holes };
         let mask = rasterise(&lp, f.camera.width as u32, f.camera.height as u32, maps.width(), maps.height());
-        match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings.fit) {
+        match fit_region(&mask, &maps.depth, maps.normals.as_ref(), &maps.camera, 1.0, &self.settings().fit) {
             Ok(fit) => Ok(Ok(self.answer(index, &fit.plane_cam, &mask, &maps, (&mask, &maps), false))),
             Err(e) => Ok(Err(e.to_string())),
         }
@@ -351,7 +356,7 @@ impl Project {
         refine: bool,
     ) -> anyhow::Result<Vec<FitAnswer>> {
         let Some(coarse) = self.proposal_maps(index)? else { anyhow::bail!("the frame has no depth map") };
-        let f = &self.scene.frames[index];
+        let f = &self.scene().frames[index];
         let (iw, ih) = (f.camera.width as u32, f.camera.height as u32);
         let ds = self.detect_settings();
         let raster = |p: &PlaneRegions, w: usize, h: usize| {
@@ -379,7 +384,7 @@ impl Project {
             .filter_map(|p| {
                 let m = raster(p, coarse.width(), coarse.height());
                 let fit =
-                    fit_region(&m, &coarse.depth, coarse.normals.as_ref(), &coarse.camera, 1.0, &self.settings.fit)
+                    fit_region(&m, &coarse.depth, coarse.normals.as_ref(), &coarse.camera, 1.0, &self.settings().fit)
                         .ok()?;
                 Some((p.plane_id, p.class.clone(), fit.plane_cam))
             })
@@ -450,7 +455,7 @@ impl Project {
         holes: Vec<Vec<[f64; 2]>>,
         strokes: &[Stroke],
     ) -> Painted {
-        let f = &self.scene.frames[index];
+        let f = &self.scene().frames[index];
         let (w, h) = (f.camera.width as usize, f.camera.height as usize);
         let lp = LabelledPlane { plane_id: 0, class: String::new(), regions, holes };
         let mut mask = rasterise(&lp, w as u32, h as u32, w, h);
@@ -495,9 +500,10 @@ impl Project {
     /// filled, at 1 image pixel.
     pub fn propagated_labels(&self, index: usize) -> anyhow::Result<Option<LabelFile>> {
         let Some(q) = self.quality(index) else { return Ok(None) };
-        let Ok(img) = image::open(self.segmentation_path(index)) else { return Ok(None) };
+        let Some(path) = self.segmentation_path(index) else { return Ok(None) };
+        let Ok(img) = image::open(path) else { return Ok(None) };
         let seg = img.to_luma8();
-        let f = &self.scene.frames[index];
+        let f = &self.scene().frames[index];
         let (sx, sy) = (f.camera.width as f64 / seg.width() as f64, f.camera.height as f64 / seg.height() as f64);
         let mut file = self.empty_labels(index);
         for l in &q.labels {
@@ -530,7 +536,7 @@ impl Project {
                 return Ok(t.clone());
             }
         }
-        let path = self.image_path(index);
+        let path = self.image_path(index)?;
         let img = image::open(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let h = (img.height() as u64 * THUMB_WIDTH as u64 / img.width().max(1) as u64).max(1) as u32;
         let small = img.thumbnail_exact(THUMB_WIDTH, h).to_rgb8();
@@ -576,17 +582,17 @@ impl Project {
     /// "map" (normal maps), "estimated" (from depth, as the settings say) or null. Judged on the
     /// first, middle and last frames.
     pub fn map_availability(&self) -> serde_json::Value {
-        let n = self.scene.frames.len();
+        let n = self.scene().frames.len();
         let sample: Vec<usize> = if n == 0 { Vec::new() } else { vec![0, n / 2, n - 1] };
         let any = |t: MapType| {
             sample.iter().any(|&i| {
-                [MapKind::Geometric, MapKind::Photometric].iter().any(|&k| self.scene.map_path(i, t, k).is_some())
+                [MapKind::Geometric, MapKind::Photometric].iter().any(|&k| self.scene().map_path(i, t, k).is_some())
             })
         };
         let depth = any(MapType::Depth);
         let normals = if any(MapType::Normal) {
             Some("map")
-        } else if depth && self.settings.propagate.normals_from_depth {
+        } else if depth && self.settings().propagate.normals_from_depth {
             Some("estimated")
         } else {
             None

@@ -1,4 +1,5 @@
 //! One module per subcommand, each with its `Args` and `run`.
+pub mod batch;
 pub mod bench;
 pub mod demo;
 pub mod eval;
@@ -8,6 +9,7 @@ pub mod init;
 pub mod inspect;
 pub mod label;
 pub mod mesh;
+pub mod mvs;
 pub mod predict;
 pub mod preview;
 pub mod propagate;
