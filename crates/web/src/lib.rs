@@ -4,6 +4,7 @@
 //! every request passes the [`guard`] (Host, Origin, Content-Type, token) and the size caps.
 pub mod api;
 pub mod assets;
+pub mod assist;
 pub mod coarse;
 pub mod guard;
 pub mod project;
