@@ -41,6 +41,34 @@ pub struct Args {
     /// Keep the computed workspaces here instead of a temporary folder.
     #[arg(long)]
     keep: Option<PathBuf>,
+    /// A stereo setting other than its default, as NAME=VALUE (repeatable), for measuring one
+    /// change at a time: min_triangulation_angle_deg, filter_min_triangulation_angle_deg,
+    /// filter_min_consistent, filter_min_ncc, filter_geom_max_error_px, geom_regularizer,
+    /// geom_max_error_px, filter_min_region_px, geometric_iterations.
+    #[arg(long = "option", value_name = "NAME=VALUE")]
+    options: Vec<String>,
+}
+
+/// `--option NAME=VALUE` onto the options.
+fn apply(opts: &mut Options, assignments: &[String]) -> anyhow::Result<()> {
+    for a in assignments {
+        let Some((name, value)) = a.split_once('=') else { bail!("--option {a:?}: expected NAME=VALUE") };
+        let f = || value.trim().parse::<f32>().with_context(|| format!("--option {a:?}: not a number"));
+        let u = || value.trim().parse::<usize>().with_context(|| format!("--option {a:?}: not a count"));
+        match name.trim() {
+            "min_triangulation_angle_deg" => opts.min_triangulation_angle_deg = f()?,
+            "filter_min_triangulation_angle_deg" => opts.filter_min_triangulation_angle_deg = f()?,
+            "filter_min_consistent" => opts.filter_min_consistent = u()?,
+            "filter_min_ncc" => opts.filter_min_ncc = f()?,
+            "filter_geom_max_error_px" => opts.filter_geom_max_error_px = f()?,
+            "geom_regularizer" => opts.geom_regularizer = f()?,
+            "geom_max_error_px" => opts.geom_max_error_px = f()?,
+            "filter_min_region_px" => opts.filter_min_region_px = u()?,
+            "geometric_iterations" => opts.geometric_iterations = u()?,
+            other => bail!("--option {other:?}: not a setting this bench changes"),
+        }
+    }
+    Ok(())
 }
 
 fn cpu_s() -> f64 {
@@ -194,12 +222,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for &prior in priors {
         let dir = base.join(if prior { "prior-on" } else { "prior-off" });
         workspace(fixture, &dir)?;
-        let opts = Options {
+        let mut opts = Options {
             planar_prior: prior,
             max_image_size: args.max_image_size,
             sources: args.sources,
             ..Options::default()
         };
+        apply(&mut opts, &args.options)?;
         let stereo = Stereo::open(&dir, &opts)?;
         let load = load_avg();
         let (t, c) = (Instant::now(), cpu_s());
