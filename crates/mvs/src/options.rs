@@ -65,7 +65,9 @@ impl Default for Options {
             geom_regularizer: 0.3,
             geom_max_error_px: 3.0,
             filter_min_ncc: 0.3,
-            filter_min_triangulation_angle_deg: 1.5,
+            // As the cost's own angle: at 1.5° the far field near the direction of travel, seen
+            // at 1-1.5° by every source, was dropped (completeness 0.495 against 0.587 at 1°).
+            filter_min_triangulation_angle_deg: 1.0,
             filter_geom_max_error_px: 1.0,
             filter_min_consistent: 2,
             filter_min_region_px: 40,

@@ -33,8 +33,11 @@ pub struct Args {
     #[arg(long, default_value_t = Options::default().sources)]
     sources: usize,
     /// Only with the planar prior (skip the run without it).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_prior_only")]
     prior_only: bool,
+    /// Only without the planar prior (skip the run with it).
+    #[arg(long)]
+    no_prior_only: bool,
     /// Only the NCC inner-loop measurement.
     #[arg(long)]
     ncc_only: bool,
@@ -216,7 +219,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let tmp = tempfile::tempdir().context("temporary folder")?;
     let base = args.keep.clone().unwrap_or_else(|| tmp.path().to_path_buf());
-    let priors: &[bool] = if args.prior_only { &[true] } else { &[true, false] };
+    let priors: &[bool] = match (args.prior_only, args.no_prior_only) {
+        (true, _) => &[true],
+        (_, true) => &[false],
+        _ => &[true, false],
+    };
     let mut table = Vec::new();
     let mut floor_done = false;
     for &prior in priors {
