@@ -61,7 +61,7 @@ fn maps_resume_and_fuse_in_colmap() {
             // The end frames' geometric maps have sources on one side only (few consistent views).
             let least = match kind {
                 "photometric" => 0.2,
-                _ if (62..=68).contains(&k) => 0.05,
+                _ if (62..=68).contains(&k) => 0.2,
                 _ => 0.0,
             };
             assert!(valid > least, "{k} {kind}: only {:.1} % of pixels have depth", 100.0 * valid);
@@ -77,7 +77,7 @@ fn maps_resume_and_fuse_in_colmap() {
         }
     }
     // Against the LiDAR (read by the checker only) on the middle frames, which have sources on both
-    // sides: the kept depths must be accurate; how much is kept is printed (see the README's table).
+    // sides: the kept depths must be accurate and cover a good share of the LiDAR pixels.
     let stereo =
         planeforge_mvs::Stereo::open(&ws, &planeforge_mvs::Options { max_image_size: Some(320), ..Default::default() })
             .unwrap();
@@ -89,7 +89,9 @@ fn maps_resume_and_fuse_in_colmap() {
     eprintln!("floor {floor:?}\ngeometric {geo:?}");
     assert!(geo.abs_rel <= 0.05, "geometric abs_rel {:.3}", geo.abs_rel);
     assert!(geo.within5 >= 0.85, "geometric: {:.1} % within 5 %", 100.0 * geo.within5);
-    assert!(geo.coverage >= 0.05, "geometric coverage {:.3}", geo.coverage);
+    // Measured 0.540 and 0.497 (sources ranked by coverage, filter angle 1°; 0.05 before).
+    assert!(geo.coverage >= 0.4, "geometric coverage {:.3}", geo.coverage);
+    assert!(geo.completeness >= 0.35, "geometric completeness {:.3}", geo.completeness);
 
     let cfg = std::fs::read_to_string(ws.join("stereo/fusion.cfg")).unwrap();
     assert_eq!(cfg.lines().count(), 5, "{cfg}");
