@@ -11,6 +11,7 @@
 //! - Bilinear upsampling of the side outputs uses half-pixel centres (`align_corners = false`),
 //!   which is what TF1's `resize_bilinear` does only approximately (it has no half-pixel
 //!   offset); at an exact factor of 2 the two differ by a quarter pixel.
+use crate::conv::{conv2d, conv_transpose2d};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::PaddingConfig2d;
@@ -25,25 +26,31 @@ pub const NUM_PLANES: usize = 5;
 pub const SEG_CHANNELS: usize = NUM_PLANES + 1;
 /// Input must be a multiple of this in both dimensions (five stride-2 stages + skips).
 pub const SIZE_MULTIPLE: usize = 32;
-/// Scale applied to the averaged plane parameters (`param_final` × 0.01).
-const PARAM_SCALE: f64 = 0.01;
+/// PlaneRecover's scale of the averaged plane parameters (`param_final` × 0.01).
+pub const PLANE_SCALE: f64 = 0.01;
 
 /// Network shape. `width` multiplies every hidden channel count (1.0 = the published network,
-/// ≈ 12.74 M parameters); heads keep their sizes.
+/// ≈ 12.74 M parameters); heads keep their sizes. `plane_scale` multiplies the plane head's
+/// output (PlaneRecover: 0.01).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NetConfig {
     pub width: f64,
+    pub plane_scale: f64,
 }
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { width: 1.0 }
+        NetConfig { width: 1.0, plane_scale: PLANE_SCALE }
     }
 }
 
 impl NetConfig {
     pub fn new(width: f64) -> NetConfig {
-        NetConfig { width }
+        NetConfig { width, ..NetConfig::default() }
+    }
+
+    pub fn with_plane_scale(self, plane_scale: f64) -> NetConfig {
+        NetConfig { plane_scale, ..self }
     }
 
     /// A hidden channel count scaled by `width`, at least 2.
@@ -82,6 +89,7 @@ impl NetConfig {
             upcnv1: deconv(c(32), c(16), device),
             icnv1: conv(c(16) + k, c(16), 3, 1, device),
             disp1: conv(c(16), k, 3, 1, device),
+            plane_scale: self.plane_scale,
         }
     }
 }
@@ -115,6 +123,8 @@ pub struct PlaneNet {
     upcnv1: ConvTranspose2d,
     icnv1: Conv2d,
     disp1: Conv2d,
+    #[module(skip)]
+    plane_scale: f64,
 }
 
 /// What the network returns for a batch.
@@ -129,8 +139,8 @@ pub struct NetOutput {
 impl PlaneNet {
     /// `image`: [B, 3, H, W] in [−1, 1], H and W multiples of [`SIZE_MULTIPLE`].
     pub fn forward(&self, image: Tensor<4>) -> NetOutput {
-        let r = |c: &Conv2d, x: Tensor<4>| relu(c.forward(x));
-        let rd = |c: &ConvTranspose2d, x: Tensor<4>| relu(c.forward(x));
+        let r = |c: &Conv2d, x: Tensor<4>| relu(conv2d(c, x));
+        let rd = |c: &ConvTranspose2d, x: Tensor<4>| relu(conv_transpose2d(c, x));
 
         let cnv1b = r(&self.cnv1b, r(&self.cnv1, image));
         let cnv2b = r(&self.cnv2b, r(&self.cnv2, cnv1b.clone()));
@@ -138,30 +148,30 @@ impl PlaneNet {
         let cnv4b = r(&self.cnv4b, r(&self.cnv4, cnv3b.clone()));
         let cnv5b = r(&self.cnv5b, r(&self.cnv5, cnv4b.clone()));
 
-        // Plane branch: two more stride-2 stages, 1×1 to 3m, spatial mean, × 0.01.
+        // Plane branch: two more stride-2 stages, 1×1 to 3m, spatial mean, × plane_scale.
         let plane = r(&self.cnv7_plane, r(&self.cnv6_plane, cnv5b.clone()));
-        let param = self.param.forward(plane);
+        let param = conv2d(&self.param, plane);
         let [b, _, _, _] = param.dims();
-        let planes = param.mean_dims(&[2, 3]).reshape([b, NUM_PLANES, 3]).mul_scalar(PARAM_SCALE);
+        let planes = param.mean_dims(&[2, 3]).reshape([b, NUM_PLANES, 3]).mul_scalar(self.plane_scale);
 
         // Mask branch.
         let up5 = rd(&self.upcnv5, cnv5b);
         let i5 = r(&self.icnv5, Tensor::cat(vec![up5, cnv4b], 1));
         let up4 = rd(&self.upcnv4, i5);
         let i4 = r(&self.icnv4, Tensor::cat(vec![up4, cnv3b], 1));
-        let disp4 = self.disp4.forward(i4.clone());
+        let disp4 = conv2d(&self.disp4, i4.clone());
 
         let up3 = rd(&self.upcnv3, i4);
         let i3 = r(&self.icnv3, Tensor::cat(vec![up3, cnv2b, upsample2(disp4.clone())], 1));
-        let disp3 = self.disp3.forward(i3.clone());
+        let disp3 = conv2d(&self.disp3, i3.clone());
 
         let up2 = rd(&self.upcnv2, i3);
         let i2 = r(&self.icnv2, Tensor::cat(vec![up2, cnv1b, upsample2(disp3.clone())], 1));
-        let disp2 = self.disp2.forward(i2.clone());
+        let disp2 = conv2d(&self.disp2, i2.clone());
 
         let up1 = rd(&self.upcnv1, i2);
         let i1 = r(&self.icnv1, Tensor::cat(vec![up1, upsample2(disp2.clone())], 1));
-        let disp1 = self.disp1.forward(i1);
+        let disp1 = conv2d(&self.disp1, i1);
 
         NetOutput { planes, logits: [disp1, disp2, disp3, disp4] }
     }
@@ -182,7 +192,7 @@ impl PlaneNet {
     /// segmentation pick the best-fitting plane per pixel from the first steps.
     pub fn with_plane_prior(mut self, planes: &[[f32; 3]; NUM_PLANES]) -> PlaneNet {
         let device = self.param.weight.val().device();
-        let bias: Vec<f32> = planes.iter().flat_map(|p| p.map(|v| v / PARAM_SCALE as f32)).collect();
+        let bias: Vec<f32> = planes.iter().flat_map(|p| p.map(|v| v / self.plane_scale as f32)).collect();
         self.param.bias = Some(Param::from_tensor(Tensor::from_data(TensorData::new(bias, [3 * NUM_PLANES]), &device)));
         self
     }
