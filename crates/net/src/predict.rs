@@ -1,11 +1,17 @@
 //! Inference: label map, plane parameters and plane-induced depth for one image
 //! (spec planerecover.md §5), and their conversion to planeforge's records.
+use crate::error::{Error, Result};
 use crate::model::{PlaneNet, NUM_PLANES};
 use burn::tensor::activation::softmax;
 use burn::tensor::Tensor;
 use image::{GrayImage, ImageBuffer, Luma};
+use planeforge_core::atomic::write_atomic;
+use planeforge_core::out::OutWriter;
+use planeforge_core::project::OutDir;
 use planeforge_core::records::{FramePlanes, LabelRecord};
+use planeforge_core::sink::{FrameResult, Sink};
 use planeforge_core::Plane;
+use std::path::PathBuf;
 
 /// One image's prediction at the network's input size.
 #[derive(Clone, Debug)]
@@ -151,5 +157,39 @@ impl Prediction {
             labels,
             quality: Default::default(),
         }
+    }
+}
+
+/// Writes predictions as an `out/`-style folder that `planeforge eval --pred` reads:
+/// `segmentation/<stem>.png` and `planes/<stem>.json` through the folder's [`OutDir`] writer,
+/// and `depth/<stem>.png` (uint16 cm) beside them when the intrinsics are known.
+pub struct PredictionWriter {
+    frames: OutWriter,
+    depth: PathBuf,
+}
+
+impl PredictionWriter {
+    pub fn new(out: &OutDir) -> Result<PredictionWriter> {
+        Ok(PredictionWriter { frames: out.writer()?, depth: out.path().join("depth") })
+    }
+
+    /// Writes frame `index` (named `stem`; `image` is recorded as its source).
+    pub fn write(&self, index: usize, stem: &str, image: &str, pred: &Prediction, k: Option<[f32; 4]>) -> Result<()> {
+        if let Some(k) = k {
+            let path = self.depth.join(format!("{stem}.png"));
+            let mut bytes = std::io::Cursor::new(Vec::new());
+            image::DynamicImage::ImageLuma16(pred.depth_png(k))
+                .write_to(&mut bytes, image::ImageFormat::Png)
+                .map_err(|e| Error::image(&path, e))?;
+            let bytes = bytes.into_inner();
+            write_atomic(&path, &bytes)?;
+        }
+        let result = FrameResult {
+            frame_index: index,
+            stem: stem.to_string(),
+            labels: pred.label_image(),
+            planes: pred.frame_planes(image),
+        };
+        Ok(self.frames.accept(&result)?)
     }
 }

@@ -7,11 +7,11 @@
 //! OUT/depth/<stem>.png          uint16 cm, each planar pixel's plane depth (when intrinsics are known)
 //! ```
 use anyhow::{bail, Context};
-use image::{imageops, ImageFormat};
-use planeforge_core::atomic::{write_atomic, write_json};
+use image::imageops;
+use planeforge_core::project::OutDir;
 use planeforge_net::data::{image_input, parse_cam, Export, Split};
 use planeforge_net::device::{device, Backend};
-use planeforge_net::predict::{predict, Prediction};
+use planeforge_net::predict::{predict, PredictionWriter};
 use planeforge_net::run::open_trained;
 use std::path::{Path, PathBuf};
 
@@ -34,32 +34,9 @@ pub struct Args {
     pub cam: Option<PathBuf>,
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value = "flex")]
+    /// cpu (flex), cuda or wgpu (binaries built with `--features cuda` / `--features gpu`).
+    #[arg(long, default_value = "cpu")]
     pub backend: String,
-}
-
-fn png_bytes(img: &image::DynamicImage, path: &Path) -> anyhow::Result<Vec<u8>> {
-    let mut buf = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut buf, ImageFormat::Png).with_context(|| format!("encoding {}", path.display()))?;
-    Ok(buf.into_inner())
-}
-
-/// Writes one frame's prediction under `out`.
-pub fn write_prediction(
-    out: &Path,
-    stem: &str,
-    image: &str,
-    pred: &Prediction,
-    k: Option<[f32; 4]>,
-) -> anyhow::Result<()> {
-    let seg = out.join("segmentation").join(format!("{stem}.png"));
-    write_atomic(&seg, &png_bytes(&image::DynamicImage::ImageLuma8(pred.label_image()), &seg)?)?;
-    write_json(&out.join("planes").join(format!("{stem}.json")), &pred.frame_planes(image))?;
-    if let Some(k) = k {
-        let dp = out.join("depth").join(format!("{stem}.png"));
-        write_atomic(&dp, &png_bytes(&image::DynamicImage::ImageLuma16(pred.depth_png(k)), &dp)?)?;
-    }
-    Ok(())
 }
 
 fn read_cam(path: &Path) -> anyhow::Result<[f32; 4]> {
@@ -73,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (info, model) = open_trained(&args.model, &dev).with_context(|| format!("opening {}", args.model.display()))?;
     let (h, w) = (info.height, info.width);
     let mut written = 0usize;
+    let writer = PredictionWriter::new(&OutDir::new(&args.out))?;
     if let Some(data) = &args.data {
         let split = if args.split == "train" { Split::Train } else { Split::Test };
         let export = Export::open(data, split).with_context(|| format!("checking the export {}", data.display()))?;
@@ -84,7 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let d = export.load(i)?;
             let pred = predict(&model, image_input(&d.rgb, h, w, &dev));
             let name = format!("{}/{}.jpg", s.folder, s.frame);
-            write_prediction(&args.out, &s.stem(), &name, &pred, Some(d.k))?;
+            writer.write(i, &s.stem(), &name, &pred, Some(d.k))?;
             written += 1;
             bar.inc(1);
         }
@@ -106,7 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let shared_cam = args.cam.as_deref().map(read_cam).transpose()?;
         let bar = crate::progress::bar(files.len() as u64, "predict");
-        for f in &files {
+        for (i, f) in files.iter().enumerate() {
             let img = image::open(f).with_context(|| format!("reading {}", f.display()))?.into_rgb8();
             let (iw, ih) = (img.width() as f32, img.height() as f32);
             let resized = if (img.width() as usize, img.height() as usize) == (w, h) {
@@ -124,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             });
             let pred = predict(&model, image_input(resized.as_raw(), h, w, &dev));
             let name = f.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            write_prediction(&args.out, &stem, &name, &pred, k)?;
+            writer.write(i, &stem, &name, &pred, k)?;
             written += 1;
             bar.inc(1);
         }

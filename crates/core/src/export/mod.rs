@@ -301,8 +301,32 @@ where
         .collect()
 }
 
+/// The file that maps every exported sample back to its project and image.
+pub const SOURCES_FILE: &str = "sources.csv";
+const SOURCES_HEADER: &str = "folder,frame,split,project,image";
+
+/// One line of `sources.csv`: where an exported sample came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SourceRow {
+    pub folder: String,
+    pub frame: String,
+    /// `train` or `test`.
+    pub split: String,
+    /// The project folder, as given to the export.
+    pub project: String,
+    /// The frame's image name in the project's workspace.
+    pub image: String,
+}
+
+impl SourceRow {
+    /// `<folder>_<frame>`, the stem PlaneRecover names predictions by.
+    pub fn stem(&self) -> String {
+        format!("{}_{}", self.folder, self.frame)
+    }
+}
+
 fn write_sources(dir: &OutDir, jobs: &[Job<'_>]) -> Result<()> {
-    let mut s = String::from("folder,frame,split,project,image\n");
+    let mut s = format!("{SOURCES_HEADER}\n");
     for j in jobs {
         s.push_str(&format!(
             "{},{},{},{},{}\n",
@@ -313,7 +337,61 @@ fn write_sources(dir: &OutDir, jobs: &[Job<'_>]) -> Result<()> {
             csv_field(&j.project.scene.frames[j.frame.index].name)
         ));
     }
-    dir.write("sources.csv", s.as_bytes())
+    dir.write(SOURCES_FILE, s.as_bytes())
+}
+
+/// Reads an export's `sources.csv` (as [`export`] writes it: a header, then one row per sample,
+/// fields with commas or quotes in double quotes).
+pub fn read_sources(export_dir: &Path) -> Result<Vec<SourceRow>> {
+    let path = export_dir.join(SOURCES_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    parse_sources(&path, &text)
+}
+
+/// Parses the text of a `sources.csv`; errors name the file and line.
+pub fn parse_sources(path: &Path, text: &str) -> Result<Vec<SourceRow>> {
+    let mut lines = text.lines();
+    if lines.next() != Some(SOURCES_HEADER) {
+        return Err(Error::format(path, format!("line 1: expected the header `{SOURCES_HEADER}`")));
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let at = |msg: &str| Error::format(path, format!("line {}: {msg}", i + 2));
+        let fields = csv_split(line).ok_or_else(|| at("unterminated quoted field"))?;
+        let Ok([folder, frame, split, project, image]) = <[String; 5]>::try_from(fields) else {
+            return Err(at("expected 5 fields: folder,frame,split,project,image"));
+        };
+        if split != "train" && split != "test" {
+            return Err(at(&format!("split is {split:?}, expected train or test")));
+        }
+        rows.push(SourceRow { folder, frame, split, project, image });
+    }
+    Ok(rows)
+}
+
+/// Splits one CSV line; None for an unterminated quote.
+fn csv_split(line: &str) -> Option<Vec<String>> {
+    let mut fields = Vec::new();
+    let mut cur = String::new();
+    let mut chars = line.chars().peekable();
+    let mut quoted = false;
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (false, ',') => fields.push(std::mem::take(&mut cur)),
+            (false, '"') if cur.is_empty() => quoted = true,
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                cur.push('"');
+            }
+            (true, '"') => quoted = false,
+            (_, c) => cur.push(c),
+        }
+    }
+    if quoted {
+        return None;
+    }
+    fields.push(cur);
+    Some(fields)
 }
 
 fn csv_field(s: &str) -> String {
@@ -378,4 +456,30 @@ fn planerecover_lists(dir: &OutDir, jobs: &[Job<'_>], frames: &[FrameOut], opts:
         dir.write_json("eval/cameras.json", &cams)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sources_read_back_what_the_writer_quotes() {
+        let project = r#"/data/street, "B""#;
+        let text = format!(
+            "{SOURCES_HEADER}\n00,000003,train,{},0003.png\n01,000007,test,p,\"a,b.png\"\n",
+            csv_field(project)
+        );
+        let rows = parse_sources(Path::new("sources.csv"), &text).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0].project, project);
+        assert_eq!((rows[0].stem().as_str(), rows[0].split.as_str()), ("00_000003", "train"));
+        assert_eq!(rows[1].image, "a,b.png");
+
+        let bad = format!("{SOURCES_HEADER}\n00,000003,train,p\n");
+        let e = parse_sources(Path::new("x/sources.csv"), &bad).unwrap_err().to_string();
+        assert!(e.contains("x/sources.csv") && e.contains("line 2"), "{e}");
+        assert!(parse_sources(Path::new("s"), "folder,frame\n").is_err());
+        assert!(parse_sources(Path::new("s"), &format!("{SOURCES_HEADER}\n0,1,other,p,i\n")).is_err());
+        assert!(parse_sources(Path::new("s"), &format!("{SOURCES_HEADER}\n0,1,test,\"p,i\n")).is_err());
+    }
 }
