@@ -1,5 +1,6 @@
-"""PlaneRecover's network and loss in PyTorch (CPU), timed the same way as
-`planeforge train --bench`: random 192x320 inputs, Adam(1e-4, betas 0.99/0.9999), one JSON line out.
+"""PlaneRecover's network and loss in PyTorch (CPU or CUDA), timed the same way as
+`planeforge train --bench`: random 192x320 inputs, Adam(1e-4, betas 0.99/0.9999), fp32, one JSON
+line out (the best of --repeat timings of --steps steps each).
 
 The layer table is spec planerecover.md section 2 (12,743,015 parameters at width 1); padding and
 upsampling match crates/net/src/model.rs so both sides do the same arithmetic.
@@ -74,9 +75,10 @@ class PlaneNet(nn.Module):
         return planes, [d1, d2, d3, d4]
 
 
-def rays(k, h, w, scale):
+def rays(k, h, w, scale, device):
     fx, fy, cx, cy = (v / scale for v in k)
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    ar = lambda n: torch.arange(n, dtype=torch.float32, device=device)
+    ys, xs = torch.meshgrid(ar(h), ar(w), indexing="ij")
     return torch.stack([(xs - cx) / fx, (ys - cy) / fy, torch.ones_like(xs)]).reshape(1, 3, h * w)
 
 
@@ -87,7 +89,7 @@ def plane_loss(planes, logits, depth, label, k, alpha=0.1):
         b, _, h, w = lg.shape
         d = F.avg_pool2d(depth, f) if f > 1 else depth
         y = F.avg_pool2d(label, f) if f > 1 else label
-        q = rays(k, h, w, f) * d.reshape(b, 1, h * w)
+        q = rays(k, h, w, f, depth.device) * d.reshape(b, 1, h * w)
         resid = (torch.bmm(planes, q).reshape(b, M, h, w) - 1).abs()
         prob = torch.softmax(lg, 1)
         depth_term = (prob[:, :M] * resid).sum(1).mean()
@@ -107,33 +109,53 @@ def main():
     ap.add_argument("--width-factor", type=float, default=1.0)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=1, help="timings of --steps steps; the best is reported")
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--device", default="cpu", help="cpu or cuda")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(1)
-    net = PlaneNet(a.width_factor)
+    dev = torch.device(a.device)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    net = PlaneNet(a.width_factor).to(dev)
     opt = torch.optim.Adam(net.parameters(), lr=1e-4, betas=(0.99, 0.9999), eps=1e-8)
     b, h, w = a.batch, a.height, a.width
-    image = torch.rand(b, 3, h, w) * 2 - 1
-    depth = torch.rand(b, 1, h, w) * 28 + 2
-    label = (torch.rand(b, 1, h, w) < 0.7).float()
+    image = (torch.rand(b, 3, h, w) * 2 - 1).to(dev)
+    depth = (torch.rand(b, 1, h, w) * 28 + 2).to(dev)
+    label = (torch.rand(b, 1, h, w) < 0.7).float().to(dev)
     k = (w * 0.5, w * 0.5, w * 0.5, h * 0.5)
-    timed = 0.0
-    for i in range(a.warmup + a.steps):
-        t0 = time.perf_counter()
+
+    def step():
         opt.zero_grad(set_to_none=True)
         planes, logits = net(image)
         loss = plane_loss(planes, logits, depth, label, k)
         loss.backward()
         opt.step()
-        if i >= a.warmup:
-            timed += time.perf_counter() - t0
-    sps = a.steps * b / timed
-    print(json.dumps({
-        "bench": "train_step", "impl": "pytorch", "torch": torch.__version__, "threads": a.threads,
-        "width_factor": a.width_factor, "params": sum(p.numel() for p in net.parameters()),
-        "input": [b, 3, h, w], "steps": a.steps, "samples_per_s": sps, "s_per_step": b / sps,
-    }))
+
+    for _ in range(a.warmup):
+        step()
+    sync()
+    times = []
+    for _ in range(max(1, a.repeat)):
+        t0 = time.perf_counter()
+        for _ in range(a.steps):
+            step()
+        sync()
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+    sps = a.steps * b / best
+    out = {
+        "bench": "train_step", "impl": "pytorch", "torch": torch.__version__, "device": a.device,
+        "threads": a.threads, "width_factor": a.width_factor,
+        "params": sum(p.numel() for p in net.parameters()), "input": [b, 3, h, w], "steps": a.steps,
+        "repeat": len(times), "samples_per_s": sps, "s_per_step": b / sps,
+        "all_samples_per_s": [a.steps * b / t for t in times],
+    }
+    if dev.type == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(dev)
+        out["cudnn_tf32"] = torch.backends.cudnn.allow_tf32
+        out["matmul_tf32"] = torch.backends.cuda.matmul.allow_tf32
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -1,32 +1,53 @@
 #!/usr/bin/env bash
-# Training throughput of PlaneRecover's full network on CPU, 192x320, batch 4:
-# planeforge (burn, flex backend) against PyTorch running the same architecture, in one run on
-# one machine. Prints one JSON line per side and one with the ratio.
+# Training throughput of PlaneRecover's full network, 192x320, batch 4: planeforge (burn) against
+# PyTorch running the same architecture, in one run on one machine. Each side is timed REPEAT
+# times (STEPS steps each, after two warm-up steps), alternating, and reports its best; the load
+# average is printed before and after. One JSON line per timing, then one with the ratio.
 #
-#   bash bench/pytorch/run.sh [STEPS]
+#   bash bench/pytorch/run.sh [STEPS] [REPEAT]          # CPU (flex against PyTorch's CPU)
+#   DEVICE=cuda bash bench/pytorch/run.sh 200 3         # a binary built with --features cuda
 #
-# torch comes from PyPI (`pip install torch`, ~5 GB with its CUDA libraries, ~2 min) into a
-# virtual environment under target/ that later runs reuse.
+# PLANEFORGE_BIN names a prebuilt binary (nothing is built then). torch comes from PyPI
+# (`pip install torch`, ~5 GB with its CUDA libraries) into a virtual environment under
+# target/ (ignored by git) that later runs reuse; TORCH_PYTHON names a Python that already has it.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 steps="${1:-5}"
-venv="${TORCH_VENV:-${CARGO_TARGET_DIR:-target}/torch-venv}"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
-  echo "== installing torch into $venv" >&2
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --progress-bar off torch numpy >&2
+repeat="${2:-3}"
+device="${DEVICE:-cpu}"
+batch="${BATCH:-4}"
+python="${TORCH_PYTHON:-}"
+if [ -z "$python" ]; then
+  venv="${TORCH_VENV:-${CARGO_TARGET_DIR:-target}/torch-venv}"
+  if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
+    echo "== installing torch into $venv" >&2
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet --no-cache-dir --progress-bar off torch numpy >&2
+  fi
+  python="$venv/bin/python"
 fi
-echo "== building planeforge (release)" >&2
-cargo build --release -p planeforge >&2
-bin="${CARGO_TARGET_DIR:-target}/release/planeforge"
-rust=$("$bin" train --bench --bench-steps "$steps" --batch 4 --width 1.0)
-echo "$rust"
-py=$("$venv/bin/python" bench/pytorch/planerecover_bench.py --steps "$steps" --batch 4)
-echo "$py"
-python3 - "$rust" "$py" <<'PY'
+bin="${PLANEFORGE_BIN:-}"
+if [ -z "$bin" ]; then
+  echo "== building planeforge (release)" >&2
+  cargo build --release -p planeforge >&2
+  bin="${CARGO_TARGET_DIR:-target}/release/planeforge"
+fi
+echo "== load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+results=()
+for i in $(seq "$repeat"); do
+  r=$("$bin" train --bench --backend "$device" --bench-steps "$steps" --batch "$batch" --width 1.0)
+  echo "$r"
+  p=$("$python" bench/pytorch/planerecover_bench.py --device "$device" --steps "$steps" --batch "$batch")
+  echo "$p"
+  results+=("$r" "$p")
+done
+echo "== load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+python3 - "${results[@]}" <<'PY'
 import json, sys
-r, p = json.loads(sys.argv[1]), json.loads(sys.argv[2])
-print(json.dumps({"bench": "train_step_ratio", "planeforge_samples_per_s": r["samples_per_s"],
-                  "pytorch_samples_per_s": p["samples_per_s"],
-                  "planeforge_over_pytorch": r["samples_per_s"] / p["samples_per_s"]}))
+rows = [json.loads(a) for a in sys.argv[1:]]
+burn = max(r["samples_per_s"] for r in rows if r["impl"] == "planeforge-burn")
+torch = max(r["samples_per_s"] for r in rows if r["impl"] == "pytorch")
+print(json.dumps({"bench": "train_step_ratio", "runs": len(rows) // 2,
+                  "planeforge_samples_per_s": burn, "pytorch_samples_per_s": torch,
+                  "planeforge_over_pytorch": burn / torch}))
 PY

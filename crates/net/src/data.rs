@@ -11,6 +11,7 @@ use crate::model::SIZE_MULTIPLE;
 use burn::tensor::{Device, Tensor, TensorData};
 use image::{ColorType, DynamicImage, ImageDecoder, ImageFormat, ImageReader};
 use rand::Rng;
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -464,21 +465,28 @@ pub fn make_batch(data: &[SampleData], h: usize, w: usize, augment: Option<Augme
         label: Vec::with_capacity(b * h * w),
         intrinsics: Vec::with_capacity(b),
     };
-    for d in data {
-        let rgb: Vec<f32> = d.rgb.iter().map(|&v| v as f32).collect();
-        let label: Vec<f32> = d.label.iter().map(|&v| v as f32).collect();
-        let (rgb, depth, label, k) = match plan {
-            None => (rgb, d.depth.clone(), label, d.k),
-            Some((nh, nw, top, left)) => {
-                let rgb = crop(&resize_area(&rgb, 3, h, w, nh, nw), 3, nw, top, left, h, w);
-                let depth = crop(&resize_area(&d.depth, 1, h, w, nh, nw), 1, nw, top, left, h, w);
-                let label = crop(&resize_area(&label, 1, h, w, nh, nw), 1, nw, top, left, h, w);
-                let (sx, sy) = (nw as f32 / w as f32, nh as f32 / h as f32);
-                let k = [d.k[0] * sx, d.k[1] * sy, d.k[2] * sx - left as f32, d.k[3] * sy - top as f32];
-                // The original casts the resized image back to uint8 before normalising.
-                (rgb.into_iter().map(|v| v.round().clamp(0.0, 255.0)).collect(), depth, label, k)
+    // Samples are resized and cropped on the rayon pool; the randomness was drawn above, so the
+    // batch does not depend on the thread count.
+    let prepared: Vec<(Vec<f32>, Vec<f32>, Vec<f32>, [f32; 4])> = data
+        .par_iter()
+        .map(|d| {
+            let rgb: Vec<f32> = d.rgb.iter().map(|&v| v as f32).collect();
+            let label: Vec<f32> = d.label.iter().map(|&v| v as f32).collect();
+            match plan {
+                None => (rgb, d.depth.clone(), label, d.k),
+                Some((nh, nw, top, left)) => {
+                    let rgb = crop(&resize_area(&rgb, 3, h, w, nh, nw), 3, nw, top, left, h, w);
+                    let depth = crop(&resize_area(&d.depth, 1, h, w, nh, nw), 1, nw, top, left, h, w);
+                    let label = crop(&resize_area(&label, 1, h, w, nh, nw), 1, nw, top, left, h, w);
+                    let (sx, sy) = (nw as f32 / w as f32, nh as f32 / h as f32);
+                    let k = [d.k[0] * sx, d.k[1] * sy, d.k[2] * sx - left as f32, d.k[3] * sy - top as f32];
+                    // The original casts the resized image back to uint8 before normalising.
+                    (rgb.into_iter().map(|v| v.round().clamp(0.0, 255.0)).collect(), depth, label, k)
+                }
             }
-        };
+        })
+        .collect();
+    for (rgb, depth, label, k) in prepared {
         for ch in 0..3 {
             batch.image.extend(rgb.iter().skip(ch).step_by(3).map(|&v| v / 255.0 * 2.0 - 1.0));
         }

@@ -27,6 +27,9 @@ pub const METRICS_FILE: &str = "metrics.csv";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
     pub width_factor: f64,
+    /// Scale of the plane head's output (runs written before it was a setting used 0.01).
+    #[serde(default = "default_plane_scale")]
+    pub plane_scale: f64,
     /// Input size the network was trained at.
     pub height: usize,
     pub width: usize,
@@ -40,9 +43,13 @@ pub struct RunInfo {
     pub data: Option<PathBuf>,
 }
 
+fn default_plane_scale() -> f64 {
+    crate::model::PLANE_SCALE
+}
+
 impl RunInfo {
     pub fn net(&self) -> NetConfig {
-        NetConfig::new(self.width_factor)
+        NetConfig::new(self.width_factor).with_plane_scale(self.plane_scale)
     }
     pub fn loss(&self) -> LossConfig {
         LossConfig { alpha: self.alpha, mask_invalid: self.mask_invalid }

@@ -4,7 +4,7 @@
 //! ε 1e-8, batch 4, seed 8964, random scale + crop per batch. Sampling is a seeded permutation
 //! per epoch and every step's randomness is derived from (seed, step), so a resumed run draws
 //! exactly the batches the uninterrupted run would have drawn.
-use crate::data::{make_batch, Augment, Export};
+use crate::data::{make_batch, Augment, Batch, Export};
 use crate::error::{Error, Result};
 use crate::loss::{plane_loss, LossConfig};
 use crate::model::{NetConfig, PlaneNet};
@@ -19,8 +19,12 @@ use planeforge_core::atomic::write_atomic;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// Batches decoded ahead of the step that uses them.
+const PREFETCH: usize = 2;
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -130,6 +134,7 @@ pub fn train(
 
     let mut info = RunInfo {
         width_factor: opts.net.width,
+        plane_scale: opts.net.plane_scale,
         height: export.height,
         width: export.width,
         alpha: opts.loss.alpha,
@@ -141,9 +146,11 @@ pub fn train(
     let mut optim = adam(opts);
     let mut rows: Vec<MetricsRow> = Vec::new();
     let resumed = run_dir.join(crate::run::RUN_FILE).is_file() && run_dir.join(MODEL_FILE).is_file();
-    let mut model: PlaneNet = if resumed {
+    let model: PlaneNet = if resumed {
         let old = read_info(run_dir)?;
-        if (old.width_factor, old.height, old.width) != (info.width_factor, info.height, info.width) {
+        if (old.width_factor, old.plane_scale, old.height, old.width)
+            != (info.width_factor, info.plane_scale, info.height, info.width)
+        {
             return Err(Error::Invalid(format!(
                 "{}: holds a run of width {} at {}×{}; this one is width {} at {}×{} (use another --out)",
                 run_dir.display(),
@@ -181,7 +188,6 @@ pub fn train(
 
     let first_step = info.step;
     let n = export.len();
-    let mut order = None;
     let started = Instant::now();
     let mut last_loss = f64::NAN;
     let save = |model: &PlaneNet, optim: &ModuleOptimizer, info: &RunInfo, rows: &[MetricsRow]| -> Result<()> {
@@ -191,43 +197,65 @@ pub fn train(
         write_info(run_dir, info)
     };
 
-    while info.step < opts.steps {
-        let t0 = Instant::now();
-        let step = info.step;
-        let mut data = Vec::with_capacity(opts.batch);
-        for j in 0..opts.batch {
-            let idx = sample_at(&mut order, n, opts.seed, step * opts.batch as u64 + j as u64);
-            data.push(export.load(idx)?);
-        }
-        let mut rng = Pcg64::seed_from_u64(opts.seed.wrapping_add(step.wrapping_mul(0xA24B_AED4_963E_E407)));
-        let batch = make_batch(&data, export.height, export.width, opts.augment, &mut rng);
+    // The next batches are decoded and augmented on another thread (each on the rayon pool)
+    // while the device runs the current step. Every step's samples and randomness come from
+    // (seed, step) alone, so prefetching changes nothing in what is trained.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch>>(PREFETCH);
+    let mut holder = Some(model);
+    std::thread::scope(|scope| -> Result<()> {
+        scope.spawn(move || {
+            let mut order = None;
+            for step in first_step..opts.steps {
+                let batch = (|| -> Result<Batch> {
+                    let idx: Vec<usize> = (0..opts.batch)
+                        .map(|j| sample_at(&mut order, n, opts.seed, step * opts.batch as u64 + j as u64))
+                        .collect();
+                    let data = idx.par_iter().map(|&i| export.load(i)).collect::<Result<Vec<_>>>()?;
+                    let mut rng =
+                        Pcg64::seed_from_u64(opts.seed.wrapping_add(step.wrapping_mul(0xA24B_AED4_963E_E407)));
+                    Ok(make_batch(&data, export.height, export.width, opts.augment, &mut rng))
+                })();
+                if tx.send(batch).is_err() {
+                    break;
+                }
+            }
+        });
+        // Owned here: returning early drops it, which stops the loader.
+        let rx = rx;
+        while info.step < opts.steps {
+            let t0 = Instant::now();
+            let step = info.step;
+            let batch = rx.recv().map_err(|_| Error::Invalid("the batch loader stopped".into()))??;
+            let model = holder.take().ok_or_else(|| Error::Invalid("no model".into()))?;
+            let out = model.forward(batch.image_tensor(&train_device));
+            let parts = plane_loss(&out, &batch.targets(&train_device), &opts.loss);
+            let loss: f64 = parts.total.clone().into_scalar::<f32>() as f64;
+            if !loss.is_finite() {
+                return Err(Error::Invalid(format!("loss became {loss} at step {step}; lower --lr")));
+            }
+            let grads = GradientsParams::from_grads(parts.total.backward(), &model);
+            let model = &*holder.insert(optim.step(opts.lr, model, grads));
 
-        let out = model.forward(batch.image_tensor(&train_device));
-        let parts = plane_loss(&out, &batch.targets(&train_device), &opts.loss);
-        let loss: f64 = parts.total.clone().into_scalar::<f32>() as f64;
-        if !loss.is_finite() {
-            return Err(Error::Invalid(format!("loss became {loss} at step {step}; lower --lr")));
+            info.step += 1;
+            last_loss = loss;
+            let dt = t0.elapsed().as_secs_f64();
+            let row = MetricsRow {
+                step: info.step,
+                loss,
+                depth: parts.depth.into_scalar::<f32>() as f64,
+                planar: parts.planar.into_scalar::<f32>() as f64,
+                samples_per_s: opts.batch as f64 / dt.max(1e-9),
+                seconds: started.elapsed().as_secs_f64(),
+            };
+            rows.push(row);
+            on_step(&StepReport { step: info.step, steps: opts.steps, row });
+            if info.step % opts.checkpoint_every.max(1) == 0 || info.step == opts.steps {
+                save(model, &optim, &info, &rows)?;
+            }
         }
-        let grads = GradientsParams::from_grads(parts.total.backward(), &model);
-        model = optim.step(opts.lr, model, grads);
-
-        info.step += 1;
-        last_loss = loss;
-        let dt = t0.elapsed().as_secs_f64();
-        let row = MetricsRow {
-            step: info.step,
-            loss,
-            depth: parts.depth.into_scalar::<f32>() as f64,
-            planar: parts.planar.into_scalar::<f32>() as f64,
-            samples_per_s: opts.batch as f64 / dt.max(1e-9),
-            seconds: started.elapsed().as_secs_f64(),
-        };
-        rows.push(row);
-        on_step(&StepReport { step: info.step, steps: opts.steps, row });
-        if info.step % opts.checkpoint_every.max(1) == 0 || info.step == opts.steps {
-            save(&model, &optim, &info, &rows)?;
-        }
-    }
+        Ok(())
+    })?;
+    let model = holder.ok_or_else(|| Error::Invalid("no model".into()))?;
     if info.step == first_step {
         // Nothing to do (already trained this far); make sure the files exist all the same.
         if !resumed {
@@ -245,8 +273,18 @@ pub fn train(
     })
 }
 
-/// Training throughput on random inputs: `steps` timed steps (after `warmup`) of batch
-/// `batch` at `h`×`w`. Returns samples per second.
+/// What [`bench_train_step`] measured.
+#[derive(Clone, Debug)]
+pub struct BenchResult {
+    /// The best of the timings, samples per second.
+    pub samples_per_s: f64,
+    /// Every timing of `steps` steps, samples per second.
+    pub all: Vec<f64>,
+}
+
+/// Training throughput on random inputs: after `warmup` steps, `repeat` timings of `steps`
+/// steps of batch `batch` at `h`×`w` (Adam, PlaneRecover's loss). The best timing is reported.
+#[allow(clippy::too_many_arguments)]
 pub fn bench_train_step(
     net: NetConfig,
     batch: usize,
@@ -254,31 +292,41 @@ pub fn bench_train_step(
     w: usize,
     warmup: usize,
     steps: usize,
+    repeat: usize,
     device: &Device,
-) -> f64 {
+) -> BenchResult {
     use burn::tensor::{Distribution, Tensor};
     let device = device.clone().autodiff();
     device.seed(1);
-    let mut model = net.init(&device);
+    let mut model = Some(net.init(&device));
     let mut optim = adam(&TrainOptions::default());
     let image = Tensor::<4>::random([batch, 3, h, w], Distribution::Uniform(-1.0, 1.0), &device);
     let depth = Tensor::<4>::random([batch, 1, h, w], Distribution::Uniform(2.0, 30.0), &device);
     let label = Tensor::<4>::random([batch, 1, h, w], Distribution::Bernoulli(0.7), &device);
     let k = [w as f32 * 0.5, w as f32 * 0.5, w as f32 * 0.5, h as f32 * 0.5];
     let targets = crate::loss::Targets { depth, label, intrinsics: vec![k; batch] };
-    let mut timed = 0.0;
-    for i in 0..warmup + steps {
-        let t0 = Instant::now();
-        let out = model.forward(image.clone());
+    let mut step = || {
+        let Some(m) = model.take() else { return };
+        let out = m.forward(image.clone());
         let parts = plane_loss(&out, &targets, &LossConfig::default());
-        let grads = GradientsParams::from_grads(parts.total.backward(), &model);
-        model = optim.step(1e-4, model, grads);
+        let grads = GradientsParams::from_grads(parts.total.backward(), &m);
+        let m = optim.step(1e-4, m, grads);
         // Reading a parameter back waits for the step to finish on lazy backends.
-        let _ = model.num_params();
-        let _ = device.sync();
-        if i >= warmup {
-            timed += t0.elapsed().as_secs_f64();
-        }
+        let _ = m.num_params();
+        model = Some(m);
+    };
+    for _ in 0..warmup {
+        step();
     }
-    (steps * batch) as f64 / timed.max(1e-9)
+    let _ = device.sync();
+    let mut all = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let t0 = Instant::now();
+        for _ in 0..steps.max(1) {
+            step();
+        }
+        let _ = device.sync();
+        all.push((steps.max(1) * batch) as f64 / t0.elapsed().as_secs_f64().max(1e-9));
+    }
+    BenchResult { samples_per_s: all.iter().copied().fold(0.0, f64::max), all }
 }

@@ -1,7 +1,7 @@
 //! `planeforge train`: PlaneRecover training on a PlaneRecover export (or `--bench`: throughput).
 use anyhow::{bail, Context};
 use planeforge_net::data::{Augment, Export, Split};
-use planeforge_net::device::{device, Backend};
+use planeforge_net::device::{device_at, Backend, Precision};
 use planeforge_net::loss::LossConfig;
 use planeforge_net::train::{bench_train_step, train, TrainOptions};
 use planeforge_net::NetConfig;
@@ -33,9 +33,14 @@ pub struct Args {
     /// Channel width factor (1.0 = the published 12.74 M-parameter network).
     #[arg(long, default_value_t = 1.0)]
     pub width: f64,
-    /// flex (CPU, always available) or wgpu (GPU; binary built with `--features gpu`).
-    #[arg(long, default_value = "flex")]
+    /// cpu (flex, always available), cuda or wgpu (binaries built with `--features cuda` /
+    /// `--features gpu`).
+    #[arg(long, default_value = "cpu")]
     pub backend: String,
+    /// Float type of the whole network: f32, or bf16 / f16 where the device computes in them
+    /// (burn has no mixed-precision training; this is every float at that type).
+    #[arg(long, default_value = "f32")]
+    pub float: String,
     #[arg(long, default_value_t = 8964)]
     pub seed: u64,
     /// Weight of the planar/non-planar cross-entropy.
@@ -60,6 +65,12 @@ pub struct Args {
     /// Timed steps of `--bench` (after two warm-up steps).
     #[arg(long, default_value_t = 5)]
     pub bench_steps: usize,
+    /// Timings of `--bench-steps` steps each; the best is reported.
+    #[arg(long, default_value_t = 1)]
+    pub bench_repeat: usize,
+    /// `--bench` with burn's own CPU convolutions instead of planeforge's kernels (comparison).
+    #[arg(long)]
+    pub burn_conv: bool,
     /// Input size of `--bench`, HEIGHTxWIDTH (multiples of 32).
     #[arg(long, default_value = "192x320", value_name = "HxW")]
     pub bench_size: String,
@@ -76,26 +87,34 @@ fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let backend: Backend = args.backend.parse()?;
-    let dev = device(backend)?;
+    let precision: Precision = args.float.parse()?;
+    let dev = device_at(backend, precision)?;
     let net = NetConfig::new(args.width);
     if !(args.width > 0.0 && args.width <= 4.0) {
         bail!("--width must be in (0, 4]");
     }
     if args.bench {
         let (h, w) = parse_size(&args.bench_size)?;
-        let sps = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), &dev);
+        planeforge_net::conv::use_kernels(!args.burn_conv);
+        let r = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), args.bench_repeat, &dev);
+        let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
         println!(
             "{}",
             serde_json::json!({
                 "bench": "train_step",
                 "impl": "planeforge-burn",
-                "backend": args.backend,
+                "backend": backend.name(),
+                "float": precision.name(),
+                "conv": if args.burn_conv || backend != Backend::Cpu { "burn" } else { "planeforge" },
                 "width_factor": args.width,
                 "params": planeforge_net::burn::module::Module::num_params(&net.init(&dev)),
                 "input": [args.batch, 3, h, w],
                 "steps": args.bench_steps,
-                "samples_per_s": sps,
-                "s_per_step": args.batch as f64 / sps,
+                "repeat": r.all.len(),
+                "samples_per_s": r.samples_per_s,
+                "s_per_step": args.batch as f64 / r.samples_per_s,
+                "all_samples_per_s": r.all,
+                "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
             })
         );
         return Ok(());
