@@ -1,7 +1,10 @@
 //! Per-layer cost of the convolutions of the full network at 192×320, batch 4, on the CPU:
 //! burn flex's own forward and backward against the kernels of `planeforge_net::conv`.
 //!
-//!     cargo run --release -p planeforge-net --example conv_profile [BATCH]
+//!     cargo run --release -p planeforge-net --example conv_profile [BATCH [WIDTH [HEIGHT WIDTH_PX]]]
+//!
+//! WIDTH is the network's channel factor (1 = the published network), the input 192×320 unless
+//! given.
 use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::Flex;
@@ -40,27 +43,36 @@ fn time<T>(f: impl Fn() -> T) -> f64 {
 }
 
 fn main() {
-    let b: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let arg = |i: usize| std::env::args().nth(i);
+    let b: usize = arg(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let f: f64 = arg(2).and_then(|s| s.parse().ok()).unwrap_or(1.0);
+    let in_h: usize = arg(3).and_then(|s| s.parse().ok()).unwrap_or(192);
+    let in_w: usize = arg(4).and_then(|s| s.parse().ok()).unwrap_or(320);
+    let c = |n: usize| ((n as f64 * f).round() as usize).max(2);
+    let k6 = 6;
     // (name, cin, cout, k, stride, h_in, w_in)
+    let (h1, w1) = (in_h / 2, in_w / 2);
+    let at = |s: usize| (in_h >> s, in_w >> s);
     let convs = [
-        ("cnv1", 3, 32, 7, 2, 192, 320),
-        ("cnv1b", 32, 32, 7, 1, 96, 160),
-        ("cnv2", 32, 64, 5, 2, 96, 160),
-        ("cnv2b", 64, 64, 5, 1, 48, 80),
-        ("cnv3", 64, 128, 3, 2, 48, 80),
-        ("cnv3b", 128, 128, 3, 1, 24, 40),
-        ("cnv4", 128, 256, 3, 2, 24, 40),
-        ("cnv4b", 256, 256, 3, 1, 12, 20),
-        ("cnv5", 256, 512, 3, 2, 12, 20),
-        ("cnv5b", 512, 512, 3, 1, 6, 10),
-        ("cnv6", 512, 512, 3, 2, 6, 10),
-        ("icnv5", 512, 256, 3, 1, 12, 20),
-        ("icnv4", 256, 128, 3, 1, 24, 40),
-        ("icnv3", 134, 64, 3, 1, 48, 80),
-        ("icnv2", 70, 32, 3, 1, 96, 160),
-        ("icnv1", 22, 16, 3, 1, 192, 320),
-        ("disp1", 16, 6, 3, 1, 192, 320),
+        ("cnv1", 3, c(32), 7, 2, at(0)),
+        ("cnv1b", c(32), c(32), 7, 1, at(1)),
+        ("cnv2", c(32), c(64), 5, 2, at(1)),
+        ("cnv2b", c(64), c(64), 5, 1, at(2)),
+        ("cnv3", c(64), c(128), 3, 2, at(2)),
+        ("cnv3b", c(128), c(128), 3, 1, at(3)),
+        ("cnv4", c(128), c(256), 3, 2, at(3)),
+        ("cnv4b", c(256), c(256), 3, 1, at(4)),
+        ("cnv5", c(256), c(512), 3, 2, at(4)),
+        ("cnv5b", c(512), c(512), 3, 1, at(5)),
+        ("cnv6", c(512), c(512), 3, 2, at(5)),
+        ("icnv5", 2 * c(256), c(256), 3, 1, at(4)),
+        ("icnv4", 2 * c(128), c(128), 3, 1, at(3)),
+        ("icnv3", 2 * c(64) + k6, c(64), 3, 1, at(2)),
+        ("icnv2", 2 * c(32) + k6, c(32), 3, 1, at(1)),
+        ("icnv1", c(16) + k6, c(16), 3, 1, at(0)),
+        ("disp1", c(16), k6, 3, 1, at(0)),
     ];
+    let _ = (h1, w1);
     let mut tot = [0.0f64; 6];
     println!("layer    flex: fwd_ms  xbwd_ms  wbwd_ms | ours: fwd_ms  xbwd_ms  wbwd_ms");
     let mut row = |name: &str, t: [f64; 6]| {
@@ -77,7 +89,7 @@ fn main() {
             t[5] * 1e3
         );
     };
-    for (name, cin, cout, k, s, h, w) in convs {
+    for (name, cin, cout, k, s, (h, w)) in convs {
         let p = k / 2;
         let o = ConvOptions::new([s, s], [p, p], [1, 1], 1);
         let x = rand(vec![b, cin, h, w]);
@@ -111,13 +123,13 @@ fn main() {
         );
     }
     let deconvs = [
-        ("upcnv5", 512, 256, 6, 10),
-        ("upcnv4", 256, 128, 12, 20),
-        ("upcnv3", 128, 64, 24, 40),
-        ("upcnv2", 64, 32, 48, 80),
-        ("upcnv1", 32, 16, 96, 160),
+        ("upcnv5", c(512), c(256), at(5)),
+        ("upcnv4", c(256), c(128), at(4)),
+        ("upcnv3", c(128), c(64), at(3)),
+        ("upcnv2", c(64), c(32), at(2)),
+        ("upcnv1", c(32), c(16), at(1)),
     ];
-    for (name, cin, cout, h, w) in deconvs {
+    for (name, cin, cout, (h, w)) in deconvs {
         let o = ConvTransposeOptions::new([2, 2], [1, 1], [1, 1], [1, 1], 1);
         let x = rand(vec![b, cin, h, w]);
         let wt = rand(vec![cin, cout, 3, 3]);

@@ -430,15 +430,28 @@ impl Batch {
 }
 
 /// Random scale + crop as PlaneRecover's loader: one (sx, sy) ~ U[1, max_scale] and one crop
-/// offset per batch. None = no augmentation.
+/// offset per batch. None = no augmentation. `flip` (not in PlaneRecover) also mirrors half of
+/// the batches left to right.
 #[derive(Clone, Copy, Debug)]
 pub struct Augment {
     pub max_scale: f64,
+    pub flip: bool,
 }
 
 impl Default for Augment {
     fn default() -> Self {
-        Augment { max_scale: 1.15 }
+        Augment { max_scale: 1.15, flip: false }
+    }
+}
+
+/// Mirrors a row-major H×W×C image left to right.
+fn mirror(v: &mut [f32], c: usize, w: usize) {
+    for row in v.chunks_mut(w * c) {
+        for x in 0..w / 2 {
+            for ch in 0..c {
+                row.swap(x * c + ch, (w - 1 - x) * c + ch);
+            }
+        }
     }
 }
 
@@ -454,7 +467,9 @@ pub fn make_batch(data: &[SampleData], h: usize, w: usize, augment: Option<Augme
         let nh = ((h as f64 * sy).floor() as usize).max(h);
         let left = rng.random_range(0..=nw - w);
         let top = rng.random_range(0..=nh - h);
-        (nh, nw, top, left)
+        // Drawn last and only when asked, so runs without flips keep their random stream.
+        let flip = a.flip && rng.random_bool(0.5);
+        (nh, nw, top, left, flip)
     });
     let mut batch = Batch {
         b,
@@ -474,14 +489,23 @@ pub fn make_batch(data: &[SampleData], h: usize, w: usize, augment: Option<Augme
             let label: Vec<f32> = d.label.iter().map(|&v| v as f32).collect();
             match plan {
                 None => (rgb, d.depth.clone(), label, d.k),
-                Some((nh, nw, top, left)) => {
+                Some((nh, nw, top, left, flip)) => {
                     let rgb = crop(&resize_area(&rgb, 3, h, w, nh, nw), 3, nw, top, left, h, w);
                     let depth = crop(&resize_area(&d.depth, 1, h, w, nh, nw), 1, nw, top, left, h, w);
                     let label = crop(&resize_area(&label, 1, h, w, nh, nw), 1, nw, top, left, h, w);
                     let (sx, sy) = (nw as f32 / w as f32, nh as f32 / h as f32);
-                    let k = [d.k[0] * sx, d.k[1] * sy, d.k[2] * sx - left as f32, d.k[3] * sy - top as f32];
+                    let mut k = [d.k[0] * sx, d.k[1] * sy, d.k[2] * sx - left as f32, d.k[3] * sy - top as f32];
                     // The original casts the resized image back to uint8 before normalising.
-                    (rgb.into_iter().map(|v| v.round().clamp(0.0, 255.0)).collect(), depth, label, k)
+                    let mut rgb: Vec<f32> = rgb.into_iter().map(|v| v.round().clamp(0.0, 255.0)).collect();
+                    let (mut depth, mut label) = (depth, label);
+                    if flip {
+                        mirror(&mut rgb, 3, w);
+                        mirror(&mut depth, 1, w);
+                        mirror(&mut label, 1, w);
+                        // Column x becomes W−1−x on PlaneRecover's integer grid.
+                        k[2] = (w - 1) as f32 - k[2];
+                    }
+                    (rgb, depth, label, k)
                 }
             }
         })

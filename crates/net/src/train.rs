@@ -26,12 +26,41 @@ use std::time::Instant;
 /// Batches decoded ahead of the step that uses them.
 const PREFETCH: usize = 2;
 
+/// The learning rate over a run.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// PlaneRecover's: the rate throughout.
+    Constant,
+    /// A linear ramp over `warmup` steps, then half a cosine from the rate down to
+    /// `final_fraction` of it at the last step.
+    Cosine { warmup: u64, final_fraction: f64 },
+}
+
+impl Schedule {
+    /// The rate at `step` (0-based) of a run of `steps` steps at base rate `lr`.
+    pub fn rate(&self, lr: f64, step: u64, steps: u64) -> f64 {
+        match *self {
+            Schedule::Constant => lr,
+            Schedule::Cosine { warmup, final_fraction } => {
+                if step < warmup {
+                    return lr * (step + 1) as f64 / warmup as f64;
+                }
+                let span = steps.saturating_sub(warmup).max(1) as f64;
+                let t = ((step - warmup) as f64 / span).min(1.0);
+                lr * (final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+            }
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
     /// Total optimiser steps of the run (a resumed run continues up to this).
     pub steps: u64,
     pub batch: usize,
     pub lr: f64,
+    pub schedule: Schedule,
     pub beta_1: f32,
     pub beta_2: f32,
     pub epsilon: f32,
@@ -54,6 +83,7 @@ impl Default for TrainOptions {
             steps: 1000,
             batch: 4,
             lr: 1e-4,
+            schedule: Schedule::Constant,
             beta_1: 0.99,
             beta_2: 0.9999,
             epsilon: 1e-8,
@@ -234,7 +264,8 @@ pub fn train(
                 return Err(Error::Invalid(format!("loss became {loss} at step {step}; lower --lr")));
             }
             let grads = GradientsParams::from_grads(parts.total.backward(), &model);
-            let model = &*holder.insert(optim.step(opts.lr, model, grads));
+            let lr = opts.schedule.rate(opts.lr, step, opts.steps);
+            let model = &*holder.insert(optim.step(lr, model, grads));
 
             info.step += 1;
             last_loss = loss;

@@ -119,7 +119,7 @@ fn augmented_batches_keep_depth_and_intrinsics_consistent() {
     let data = vec![export.load(0).unwrap(), export.load(1).unwrap()];
     let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
     for _ in 0..5 {
-        let b = make_batch(&data, 64, 96, Some(Augment { max_scale: 1.15 }), &mut rng);
+        let b = make_batch(&data, 64, 96, Some(Augment { max_scale: 1.15, ..Default::default() }), &mut rng);
         assert_eq!(b.image.len(), 2 * 3 * 64 * 96);
         let k = b.intrinsics[0];
         let mut checked = 0;
@@ -145,4 +145,57 @@ fn augmented_batches_keep_depth_and_intrinsics_consistent() {
         assert!(checked > 50);
         assert!(b.image.iter().all(|v| (-1.0..=1.0).contains(v)));
     }
+}
+
+#[test]
+fn flipped_batches_mirror_image_depth_label_and_intrinsics() {
+    let dir = tempfile::tempdir().unwrap();
+    fixture(dir.path(), 1);
+    let export = Export::open(dir.path(), Split::Train).unwrap();
+    let data = vec![export.load(0).unwrap()];
+    let plain = make_batch(&data, 64, 96, None, &mut rand_pcg::Pcg64::seed_from_u64(1));
+    let mirrored = |v: &[f32], c: usize| -> Vec<f32> {
+        let mut out = v.to_vec();
+        for (ch, plane) in out.chunks_mut(64 * 96).enumerate().take(c) {
+            for (y, row) in plane.chunks_mut(96).enumerate() {
+                for (x, e) in row.iter_mut().enumerate() {
+                    *e = v[ch * 64 * 96 + y * 96 + 95 - x];
+                }
+            }
+        }
+        out
+    };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+    let (mut flipped, mut kept) = (0, 0);
+    for _ in 0..12 {
+        let b = make_batch(&data, 64, 96, Some(Augment { max_scale: 1.0, flip: true }), &mut rng);
+        if b.image == plain.image {
+            kept += 1;
+            assert_eq!(b.intrinsics, plain.intrinsics);
+            continue;
+        }
+        flipped += 1;
+        assert_eq!(b.image, mirrored(&plain.image, 3));
+        assert_eq!(b.depth, mirrored(&plain.depth, 1));
+        assert_eq!(b.label, mirrored(&plain.label, 1));
+        let (k, k0) = (b.intrinsics[0], plain.intrinsics[0]);
+        assert_eq!([k[0], k[1], k[3]], [k0[0], k0[1], k0[3]]);
+        assert!((k[2] - (95.0 - k0[2])).abs() < 1e-4);
+        // The mirrored world: the facade x = 4 m is now x = −4 m, seen through the new cx.
+        let mut checked = 0;
+        for y in 20..40 {
+            for x in 0..30 {
+                let (rx, ry) = ((x as f32 - k[2]) / k[0], (y as f32 - k[3]) / k[1]);
+                let z_facade = if rx < 0.0 { -4.0 / rx } else { f32::INFINITY };
+                let z_road = if ry > 0.0 { 1.5 / ry } else { f32::INFINITY };
+                let got = b.depth[y * 96 + x];
+                if z_facade < 0.8 * z_road && z_facade < 40.0 {
+                    assert!((got - z_facade).abs() / z_facade < 0.02, "({x},{y}) {got} vs {z_facade}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 20, "{checked} facade pixels checked");
+    }
+    assert!(flipped > 0 && kept > 0, "{flipped} flipped, {kept} kept");
 }

@@ -5,6 +5,7 @@ use indicatif::ProgressBar;
 use planeforge_net::device::{device, Backend};
 use planeforge_net::experiment::retrain::{retrain, RetrainOptions};
 use planeforge_net::experiment::Progress;
+use planeforge_net::train::Schedule;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -67,6 +68,16 @@ pub struct RetrainArgs {
     /// Pre-train from PlaneRecover's zero-bias plane head instead of axis-aligned starting planes.
     #[arg(long)]
     pub no_plane_prior: bool,
+    /// Scale of the plane head's output [PlaneRecover: 0.01].
+    #[arg(long, value_name = "S")]
+    pub plane_scale: Option<f64>,
+    /// Learning-rate schedule of both trainings: constant (PlaneRecover) or cosine (half a cosine
+    /// down to 5 % of the rate at the last step).
+    #[arg(long, value_name = "NAME", value_parser = ["constant", "cosine"])]
+    pub lr_schedule: Option<String>,
+    /// Mirror half of the training batches left to right (PlaneRecover has no flips).
+    #[arg(long, value_name = "BOOL")]
+    pub flip: Option<bool>,
     /// Redo every stage instead of reusing finished ones.
     #[arg(long)]
     pub fresh: bool,
@@ -133,6 +144,12 @@ fn run_retrain(a: &RetrainArgs) -> anyhow::Result<()> {
         depth_b: a.depth.parse().map_err(|e: String| anyhow::anyhow!("--depth: {e}"))?,
         mask_invalid: a.mask_invalid,
         plane_prior: !a.no_plane_prior,
+        plane_scale: a.plane_scale,
+        schedule: a.lr_schedule.as_deref().map(|s| match s {
+            "cosine" => Schedule::Cosine { warmup: 0, final_fraction: 0.05 },
+            _ => Schedule::Constant,
+        }),
+        flip: a.flip,
         fresh: a.fresh,
     };
     let dev = device(a.backend.parse::<Backend>()?)?;

@@ -3,7 +3,7 @@ use anyhow::{bail, Context};
 use planeforge_net::data::{Augment, Export, Split};
 use planeforge_net::device::{device_at, Backend, Precision};
 use planeforge_net::loss::LossConfig;
-use planeforge_net::train::{bench_train_step, train, TrainOptions};
+use planeforge_net::train::{bench_train_step, train, Schedule, TrainOptions};
 use planeforge_net::NetConfig;
 use std::path::PathBuf;
 
@@ -56,6 +56,16 @@ pub struct Args {
     /// Turn off the random scale + crop augmentation.
     #[arg(long)]
     pub no_augment: bool,
+    /// Also mirror half of the batches left to right (not in PlaneRecover).
+    #[arg(long)]
+    pub flip: bool,
+    /// Scale of the plane head's output (PlaneRecover: 0.01; kept in run.json for predict).
+    #[arg(long, default_value_t = planeforge_net::model::PLANE_SCALE)]
+    pub plane_scale: f64,
+    /// Learning-rate schedule: constant (PlaneRecover) or cosine (half a cosine down to 5 % of
+    /// --lr at the last step).
+    #[arg(long, default_value = "constant", value_parser = ["constant", "cosine"])]
+    pub lr_schedule: String,
     #[arg(long, default_value_t = 500, value_name = "STEPS")]
     pub checkpoint_every: u64,
     /// Measure training throughput on random 192×320 inputs (batch --batch, width --width)
@@ -89,7 +99,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let backend: Backend = args.backend.parse()?;
     let precision: Precision = args.float.parse()?;
     let dev = device_at(backend, precision)?;
-    let net = NetConfig::new(args.width);
+    let net = NetConfig::new(args.width).with_plane_scale(args.plane_scale);
+    if !(args.plane_scale > 0.0 && args.plane_scale.is_finite()) {
+        bail!("--plane-scale must be positive");
+    }
     if !(args.width > 0.0 && args.width <= 4.0) {
         bail!("--width must be in (0, 4]");
     }
@@ -143,7 +156,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         lr: args.lr,
         net,
         loss: LossConfig { alpha: args.alpha, mask_invalid: args.mask_invalid },
-        augment: (!args.no_augment).then(Augment::default),
+        augment: (!args.no_augment).then_some(Augment { flip: args.flip, ..Augment::default() }),
+        schedule: match args.lr_schedule.as_str() {
+            "cosine" => Schedule::Cosine { warmup: 0, final_fraction: 0.05 },
+            _ => Schedule::Constant,
+        },
         seed: args.seed,
         checkpoint_every: args.checkpoint_every,
         init: args.init.clone(),

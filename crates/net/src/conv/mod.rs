@@ -2,18 +2,22 @@
 //!
 //! burn's `flex` backend has no convolution backward of its own: burn's generic fallback takes
 //! the weight gradient as a convolution over swapped batch/channel axes (the output gradient
-//! as a kernel the size of the image, with the batch as its four input channels), which runs on
+//! as a kernel the size of the image, with the batch as its input channels), which lands on
 //! flex's scalar small-channel path, and the input gradient through a transposed convolution.
-//! Here the two gradients are one im2col / col2im around a GEMM each ([`kernels`]), plugged in
-//! through burn's backend extension: an operation `conv2d_train` whose flex implementation is
-//! flex's own forward convolution and whose autodiff implementation registers our backward step.
-//! The transposed convolutions of the decoder get their weight gradient the same way; their
-//! input gradient is a forward convolution, which flex does well.
+//! Here every convolution of the network, forward and backward, is one im2col or col2im around
+//! a GEMM of the `gemm` crate ([`kernels`]): for `conv2d`, the forward W·col(x), the weight
+//! gradient Σ_b dy·col(x)ᵀ and the input gradient (stride 1: a forward convolution of dy by the
+//! turned weight; otherwise col2im(Wᵀ·dy)); for the decoder's transposed convolutions, the
+//! forward col2im(Wᵀ·x), the input gradient W·col(dy) and the weight gradient Σ_b x·col(dy)ᵀ.
+//! They plug in through burn's backend extension: operations `conv2d_train` and
+//! `conv_transpose2d_train` whose flex implementation is ours and whose autodiff implementation
+//! registers our backward step.
 //!
 //! [`conv2d`] and [`conv_transpose2d`] take a layer and an input. On other devices (wgpu,
 //! CUDA: their convolutions have implicit-GEMM backward passes) they call the layer's own
 //! `forward`, as they do for the few configurations the kernels do not cover (grouped
-//! convolutions, a layer without bias, non-f32 tensors).
+//! convolutions, a layer without bias, non-f32 tensors, "same" padding), which then run on burn's
+//! own code.
 pub mod kernels;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;

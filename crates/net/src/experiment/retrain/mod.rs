@@ -254,11 +254,27 @@ fn run_seed(
         "test_every": plan.test_every});
     let mut before_key = serde_json::json!({"data": export_a_key, "steps": plan.pretrain_steps, "lr": plan.lr,
         "width": plan.width_factor, "batch": plan.batch, "seed": seed});
+    // Settings added later enter the key only when they differ from what runs had before them,
+    // so that finished runs stay reusable.
+    if plan.plane_scale != crate::model::PLANE_SCALE {
+        before_key["plane_scale"] = serde_json::json!(plan.plane_scale);
+    }
+    if plan.schedule != crate::train::Schedule::Constant {
+        before_key["schedule"] = serde_json::json!(plan.schedule);
+    }
+    if plan.flip {
+        before_key["flip"] = serde_json::json!(true);
+    }
     if plan.plane_prior {
         before_key["plane_prior"] = serde_json::json!(STREET_PRIOR);
     }
-    let after_key = serde_json::json!({"init": before_key, "data": export_b_key, "steps": plan.finetune_steps,
+    let mut after_key = serde_json::json!({"init": before_key, "data": export_b_key, "steps": plan.finetune_steps,
         "lr": plan.finetune_lr, "mask_invalid": plan.mask_invalid});
+    for k in ["schedule", "flip"] {
+        if let Some(v) = before_key.get(k) {
+            after_key[k] = v.clone();
+        }
+    }
 
     let mut t = Vec::new();
     let p = progress;

@@ -1,4 +1,6 @@
 //! The experiment's size and settings: the CPU size by default, `gpu_size` for the full one.
+use crate::model::PLANE_SCALE;
+use crate::train::Schedule;
 use planeforge_core::export::sample::DepthSource;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -28,6 +30,12 @@ pub struct RetrainOptions {
     pub mask_invalid: bool,
     /// Start pre-training from axis-aligned street planes (`STREET_PRIOR`).
     pub plane_prior: bool,
+    /// Scale of the plane head's output (PlaneRecover: 0.01).
+    pub plane_scale: Option<f64>,
+    /// Learning-rate schedule of both trainings.
+    pub schedule: Option<Schedule>,
+    /// Mirror half of the training batches left to right.
+    pub flip: Option<bool>,
     /// Redo every stage instead of reusing finished ones.
     pub fresh: bool,
 }
@@ -48,6 +56,9 @@ impl Default for RetrainOptions {
             depth_b: DepthSource::Planes,
             mask_invalid: false,
             plane_prior: true,
+            plane_scale: None,
+            schedule: None,
+            flip: None,
             fresh: false,
         }
     }
@@ -73,6 +84,9 @@ pub struct Plan {
     pub focal_scale_b: f64,
     pub mask_invalid: bool,
     pub plane_prior: bool,
+    pub plane_scale: f64,
+    pub schedule: Schedule,
+    pub flip: bool,
 }
 
 impl Plan {
@@ -95,6 +109,9 @@ impl Plan {
                 focal_scale_b: 0.8,
                 mask_invalid: o.mask_invalid,
                 plane_prior: o.plane_prior,
+                plane_scale: PLANE_SCALE,
+                schedule: Schedule::Constant,
+                flip: false,
             }
         } else {
             Plan {
@@ -117,8 +134,20 @@ impl Plan {
                 focal_scale_b: 0.8,
                 mask_invalid: o.mask_invalid,
                 plane_prior: o.plane_prior,
+                plane_scale: PLANE_SCALE,
+                schedule: Schedule::Constant,
+                flip: false,
             }
         };
+        if let Some(v) = o.plane_scale {
+            p.plane_scale = v;
+        }
+        if let Some(v) = o.schedule {
+            p.schedule = v;
+        }
+        if let Some(v) = o.flip {
+            p.flip = v;
+        }
         if let Some(n) = o.frames_a {
             p.frames_a = n;
         }
