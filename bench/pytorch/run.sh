@@ -6,6 +6,11 @@
 #
 #   bash bench/pytorch/run.sh [STEPS] [REPEAT]          # CPU (flex against PyTorch's CPU)
 #   DEVICE=cuda bash bench/pytorch/run.sh 200 3         # a binary built with --features cuda
+#   THREADS=1 bash bench/pytorch/run.sh 3 2             # both sides on one thread
+#
+# THREADS (default: every core) sets PyTorch's intra-op threads and burn's rayon pool alike. On a
+# machine busy with other work a one-thread run compares the kernels more fairly: OpenMP's
+# barriers suffer from oversubscribed cores far more than rayon's work stealing does.
 #
 # PLANEFORGE_BIN names a prebuilt binary (nothing is built then). torch comes from PyPI
 # (`pip install torch`, ~5 GB with its CUDA libraries) into a virtual environment under
@@ -16,6 +21,7 @@ steps="${1:-5}"
 repeat="${2:-3}"
 device="${DEVICE:-cpu}"
 batch="${BATCH:-4}"
+threads="${THREADS:-$(nproc)}"
 python="${TORCH_PYTHON:-}"
 if [ -z "$python" ]; then
   venv="${TORCH_VENV:-${CARGO_TARGET_DIR:-target}/torch-venv}"
@@ -35,19 +41,20 @@ fi
 echo "== load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 results=()
 for i in $(seq "$repeat"); do
-  r=$("$bin" train --bench --backend "$device" --bench-steps "$steps" --batch "$batch" --width 1.0)
+  r=$(RAYON_NUM_THREADS="$threads" "$bin" train --bench --backend "$device" --bench-steps "$steps" --batch "$batch" --width 1.0)
   echo "$r"
-  p=$("$python" bench/pytorch/planerecover_bench.py --device "$device" --steps "$steps" --batch "$batch")
+  p=$("$python" bench/pytorch/planerecover_bench.py --device "$device" --steps "$steps" --batch "$batch" \
+    --threads "$threads")
   echo "$p"
   results+=("$r" "$p")
 done
 echo "== load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
-python3 - "${results[@]}" <<'PY'
+python3 - "$threads" "${results[@]}" <<'PY'
 import json, sys
-rows = [json.loads(a) for a in sys.argv[1:]]
+rows = [json.loads(a) for a in sys.argv[2:]]
 burn = max(r["samples_per_s"] for r in rows if r["impl"] == "planeforge-burn")
 torch = max(r["samples_per_s"] for r in rows if r["impl"] == "pytorch")
-print(json.dumps({"bench": "train_step_ratio", "runs": len(rows) // 2,
+print(json.dumps({"bench": "train_step_ratio", "runs": len(rows) // 2, "threads": int(sys.argv[1]),
                   "planeforge_samples_per_s": burn, "pytorch_samples_per_s": torch,
                   "planeforge_over_pytorch": burn / torch}))
 PY
