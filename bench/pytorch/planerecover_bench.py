@@ -135,13 +135,14 @@ def main():
     for _ in range(a.warmup):
         step()
     sync()
-    times = []
+    times, cpu = [], []
     for _ in range(max(1, a.repeat)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(a.steps):
             step()
         sync()
         times.append(time.perf_counter() - t0)
+        cpu.append((time.process_time() - c0) / a.steps)
     best = min(times)
     sps = a.steps * b / best
     out = {
@@ -150,6 +151,8 @@ def main():
         "params": sum(p.numel() for p in net.parameters()), "input": [b, 3, h, w], "steps": a.steps,
         "repeat": len(times), "samples_per_s": sps, "s_per_step": b / sps,
         "all_samples_per_s": [a.steps * b / t for t in times],
+        # CPU seconds of the whole process (every thread) per step, the fewest over the timings.
+        "cpu_s_per_step": min(cpu),
     }
     if dev.type == "cuda":
         out["gpu"] = torch.cuda.get_device_name(dev)

@@ -10,7 +10,8 @@
 #
 # THREADS (default: every core) sets PyTorch's intra-op threads and burn's rayon pool alike. On a
 # machine busy with other work a one-thread run compares the kernels more fairly: OpenMP's
-# barriers suffer from oversubscribed cores far more than rayon's work stealing does.
+# barriers suffer from oversubscribed cores far more than rayon's work stealing does. Both sides
+# also report the CPU seconds (every thread) of a step; the last line has both ratios.
 #
 # PLANEFORGE_BIN names a prebuilt binary (nothing is built then). torch comes from PyPI
 # (`pip install torch`, ~5 GB with its CUDA libraries) into a virtual environment under
@@ -54,7 +55,12 @@ import json, sys
 rows = [json.loads(a) for a in sys.argv[2:]]
 burn = max(r["samples_per_s"] for r in rows if r["impl"] == "planeforge-burn")
 torch = max(r["samples_per_s"] for r in rows if r["impl"] == "pytorch")
+cpu = lambda impl: min((r.get("cpu_s_per_step") or float("inf")) for r in rows if r["impl"] == impl)
+burn_cpu, torch_cpu = cpu("planeforge-burn"), cpu("pytorch")
 print(json.dumps({"bench": "train_step_ratio", "runs": len(rows) // 2, "threads": int(sys.argv[1]),
                   "planeforge_samples_per_s": burn, "pytorch_samples_per_s": torch,
-                  "planeforge_over_pytorch": burn / torch}))
+                  "planeforge_over_pytorch": burn / torch,
+                  # Speed per CPU second (PyTorch's CPU seconds per step over burn's).
+                  "planeforge_cpu_s_per_step": burn_cpu, "pytorch_cpu_s_per_step": torch_cpu,
+                  "planeforge_over_pytorch_per_cpu_s": torch_cpu / burn_cpu}))
 PY

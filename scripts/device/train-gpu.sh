@@ -52,8 +52,9 @@ done
 # The whole network in bf16 (burn has no mixed precision: every float at one type).
 part burn_b32_bf16 80 "$bin" train --bench --backend cuda --float bf16 --bench-size 192x320 --batch 32 \
   --width 1.0 --bench-steps "$steps"
-part retrain 170 "$bin" experiment retrain --gpu-size --backend cuda --seeds 1 --frames-a 60 --frames-b 80 \
-  --test-every 4 --pretrain-steps 1000 --finetune-steps 500 --out /tmp/retrain-gpu
+# Short enough to finish in its limit even at a few samples/s (burn-CUDA's speed is unmeasured).
+part retrain 170 "$bin" experiment retrain --gpu-size --backend cuda --seeds 1 --frames-a 40 --frames-b 60 \
+  --test-every 3 --pretrain-steps 300 --finetune-steps 150 --out /tmp/retrain-gpu
 cp /tmp/retrain-gpu/table.md "$dest/retrain_table.md" 2>/dev/null
 cat "$out/retrain.json"
 

@@ -311,6 +311,22 @@ pub struct BenchResult {
     pub samples_per_s: f64,
     /// Every timing of `steps` steps, samples per second.
     pub all: Vec<f64>,
+    /// The fewest CPU seconds (all threads of the process) one step took over the timings; None
+    /// where the system does not say (not Linux). On a machine busy with other work this is the
+    /// steadier figure: wall time then depends on the share of the cores the run is given.
+    pub cpu_s_per_step: Option<f64>,
+}
+
+/// CPU seconds used by this process so far, all threads (Linux: `/proc/self/stat`, whose times
+/// are in USER_HZ = 100 ticks per second on every Linux ABI).
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name, which is in parentheses and may hold spaces: state is
+    // field 3, utime field 14 and stime field 15.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    Some(ticks as f64 / 100.0)
 }
 
 /// Training throughput on random inputs: after `warmup` steps, `repeat` timings of `steps`
@@ -351,13 +367,18 @@ pub fn bench_train_step(
     }
     let _ = device.sync();
     let mut all = Vec::new();
+    let mut cpu: Option<f64> = None;
     for _ in 0..repeat.max(1) {
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), process_cpu_seconds());
         for _ in 0..steps.max(1) {
             step();
         }
         let _ = device.sync();
         all.push((steps.max(1) * batch) as f64 / t0.elapsed().as_secs_f64().max(1e-9));
+        if let (Some(c0), Some(c1)) = (c0, process_cpu_seconds()) {
+            let per = (c1 - c0) / steps.max(1) as f64;
+            cpu = Some(cpu.map_or(per, |c| c.min(per)));
+        }
     }
-    BenchResult { samples_per_s: all.iter().copied().fold(0.0, f64::max), all }
+    BenchResult { samples_per_s: all.iter().copied().fold(0.0, f64::max), all, cpu_s_per_step: cpu }
 }

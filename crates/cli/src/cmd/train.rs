@@ -127,6 +127,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "samples_per_s": r.samples_per_s,
                 "s_per_step": args.batch as f64 / r.samples_per_s,
                 "all_samples_per_s": r.all,
+                "cpu_s_per_step": r.cpu_s_per_step,
                 "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
             })
         );
