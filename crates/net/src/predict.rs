@@ -170,7 +170,7 @@ pub struct PredictionWriter {
 
 impl PredictionWriter {
     pub fn new(out: &OutDir) -> Result<PredictionWriter> {
-        Ok(PredictionWriter { frames: out.writer()?, depth: out.path().join("depth") })
+        Ok(PredictionWriter { frames: OutWriter::new(out.path())?, depth: out.path().join("depth") })
     }
 
     /// Writes frame `index` (named `stem`; `image` is recorded as its source).

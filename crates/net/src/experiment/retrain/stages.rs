@@ -17,7 +17,7 @@ use planeforge_core::export::sample::DepthSource;
 use planeforge_core::export::split::SplitRule;
 use planeforge_core::export::{export, ExportOptions, Format, NoProgress};
 use planeforge_core::project::{Overrides, Project};
-use planeforge_core::propagate::{self, run::Progress as PropagateProgress};
+use planeforge_core::propagate::run::Progress as PropagateProgress;
 use planeforge_core::synth::{generate, NoisePreset, Progress as SynthProgress, SynthConfig};
 use std::path::{Path, PathBuf};
 
@@ -78,8 +78,6 @@ pub fn propagate_street(dir: &Path, key: &str, fresh: bool, progress: &dyn Progr
     if project.keys.is_empty() {
         return Err(Error::Invalid(format!("{}: the street has no key-frame labels", dir.display())));
     }
-    let source = project.source()?;
-    let sink = project.out().writer()?;
     let step = std::sync::atomic::AtomicU64::new(0);
     let on_progress = |p: PropagateProgress| match p {
         PropagateProgress::Stage { name, total } => {
@@ -91,9 +89,9 @@ pub fn propagate_street(dir: &Path, key: &str, fresh: bool, progress: &dyn Progr
             progress.advance(n, "");
         }
     };
-    let settings = &project.settings;
-    let report =
-        propagate::propagate(&source, &project.keys, &settings.fit, &settings.propagate, None, &sink, &on_progress)?;
+    // The core library's propagation: the project's labels and scale, out/ written with its run
+    // record and replaced only when every frame was written.
+    let report = project.propagate(None, &on_progress)?;
     progress.finish();
     progress.note(&format!(
         "{} key frames, {} planes, {} of {} frames written",

@@ -57,7 +57,7 @@ pub fn ground_truth(
     let model = Reconstruction::read(&sparse).map_err(planeforge_core::Error::from)?;
     let by_name: BTreeMap<&str, &planeforge_core::colmap::Image> =
         model.images.values().map(|im| (im.name.as_str(), im)).collect();
-    let sink = gt_out.writer()?;
+    let sink = planeforge_core::out::OutWriter::new(gt_out.path())?;
     let (h, w) = (test.height, test.width);
     let mut out = BTreeMap::new();
     for (i, s) in test.samples.iter().enumerate() {
