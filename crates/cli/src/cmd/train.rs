@@ -1,9 +1,9 @@
 //! `planeforge train`: PlaneRecover training on a PlaneRecover export (or `--bench`: throughput).
 use anyhow::{bail, Context};
 use planeforge_net::data::{Augment, Export, Split};
-use planeforge_net::device::{device, Backend};
+use planeforge_net::device::{device_at, Backend, Precision};
 use planeforge_net::loss::LossConfig;
-use planeforge_net::train::{bench_train_step, train, TrainOptions};
+use planeforge_net::train::{bench_train_step, train, Schedule, TrainOptions};
 use planeforge_net::NetConfig;
 use std::path::PathBuf;
 
@@ -33,9 +33,14 @@ pub struct Args {
     /// Channel width factor (1.0 = the published 12.74 M-parameter network).
     #[arg(long, default_value_t = 1.0)]
     pub width: f64,
-    /// flex (CPU, always available) or wgpu (GPU; binary built with `--features gpu`).
-    #[arg(long, default_value = "flex")]
+    /// cpu (flex, always available), cuda or wgpu (binaries built with `--features cuda` /
+    /// `--features gpu`).
+    #[arg(long, default_value = "cpu")]
     pub backend: String,
+    /// Float type of the whole network: f32, or bf16 / f16 where the device computes in them
+    /// (burn has no mixed-precision training; this is every float at that type).
+    #[arg(long, default_value = "f32")]
+    pub float: String,
     #[arg(long, default_value_t = 8964)]
     pub seed: u64,
     /// Weight of the planar/non-planar cross-entropy.
@@ -51,6 +56,16 @@ pub struct Args {
     /// Turn off the random scale + crop augmentation.
     #[arg(long)]
     pub no_augment: bool,
+    /// Also mirror half of the batches left to right (not in PlaneRecover).
+    #[arg(long)]
+    pub flip: bool,
+    /// Scale of the plane head's output (PlaneRecover: 0.01; kept in run.json for predict).
+    #[arg(long, default_value_t = planeforge_net::model::PLANE_SCALE)]
+    pub plane_scale: f64,
+    /// Learning-rate schedule: constant (PlaneRecover) or cosine (half a cosine down to 5 % of
+    /// --lr at the last step).
+    #[arg(long, default_value = "constant", value_parser = ["constant", "cosine"])]
+    pub lr_schedule: String,
     #[arg(long, default_value_t = 500, value_name = "STEPS")]
     pub checkpoint_every: u64,
     /// Measure training throughput on random 192×320 inputs (batch --batch, width --width)
@@ -60,6 +75,12 @@ pub struct Args {
     /// Timed steps of `--bench` (after two warm-up steps).
     #[arg(long, default_value_t = 5)]
     pub bench_steps: usize,
+    /// Timings of `--bench-steps` steps each; the best is reported.
+    #[arg(long, default_value_t = 1)]
+    pub bench_repeat: usize,
+    /// `--bench` with burn's own CPU convolutions instead of planeforge's kernels (comparison).
+    #[arg(long)]
+    pub burn_conv: bool,
     /// Input size of `--bench`, HEIGHTxWIDTH (multiples of 32).
     #[arg(long, default_value = "192x320", value_name = "HxW")]
     pub bench_size: String,
@@ -76,26 +97,38 @@ fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let backend: Backend = args.backend.parse()?;
-    let dev = device(backend)?;
-    let net = NetConfig::new(args.width);
+    let precision: Precision = args.float.parse()?;
+    let dev = device_at(backend, precision)?;
+    let net = NetConfig::new(args.width).with_plane_scale(args.plane_scale);
+    if !(args.plane_scale > 0.0 && args.plane_scale.is_finite()) {
+        bail!("--plane-scale must be positive");
+    }
     if !(args.width > 0.0 && args.width <= 4.0) {
         bail!("--width must be in (0, 4]");
     }
     if args.bench {
         let (h, w) = parse_size(&args.bench_size)?;
-        let sps = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), &dev);
+        planeforge_net::conv::use_kernels(!args.burn_conv);
+        let r = bench_train_step(net, args.batch, h, w, 2, args.bench_steps.max(1), args.bench_repeat, &dev);
+        let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
         println!(
             "{}",
             serde_json::json!({
                 "bench": "train_step",
                 "impl": "planeforge-burn",
-                "backend": args.backend,
+                "backend": backend.name(),
+                "float": precision.name(),
+                "conv": if args.burn_conv || backend != Backend::Cpu { "burn" } else { "planeforge" },
                 "width_factor": args.width,
                 "params": planeforge_net::burn::module::Module::num_params(&net.init(&dev)),
                 "input": [args.batch, 3, h, w],
                 "steps": args.bench_steps,
-                "samples_per_s": sps,
-                "s_per_step": args.batch as f64 / sps,
+                "repeat": r.all.len(),
+                "samples_per_s": r.samples_per_s,
+                "s_per_step": args.batch as f64 / r.samples_per_s,
+                "all_samples_per_s": r.all,
+                "cpu_s_per_step": r.cpu_s_per_step,
+                "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
             })
         );
         return Ok(());
@@ -124,7 +157,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         lr: args.lr,
         net,
         loss: LossConfig { alpha: args.alpha, mask_invalid: args.mask_invalid },
-        augment: (!args.no_augment).then(Augment::default),
+        augment: (!args.no_augment).then_some(Augment { flip: args.flip, ..Augment::default() }),
+        schedule: match args.lr_schedule.as_str() {
+            "cosine" => Schedule::Cosine { warmup: 0, final_fraction: 0.05 },
+            _ => Schedule::Constant,
+        },
         seed: args.seed,
         checkpoint_every: args.checkpoint_every,
         init: args.init.clone(),
