@@ -119,16 +119,10 @@ fn full_size_numbers() {
     assert_classes(&c.near);
 }
 
-/// Every class at ±5 reaches 0.85 DICE over all labelled planes — except the sidewalk, which
-/// does not yet (0.23 at full size, 0.47 on the CI street; see the README): most of its missed
-/// pixels have map depth that fails the claim test inside its extent. It is printed, not asserted.
+/// Every class at ±5 reaches 0.85 DICE over all labelled planes.
 fn assert_classes(near: &Stats) {
     for class in near.classes() {
         let m = near.mean(|p| p.distance > 0 && p.class == class);
-        if class == "sidewalk" {
-            eprintln!("sidewalk DICE ±5 {} over {} (target 0.85, not met)", m.value(), m.n);
-            continue;
-        }
         assert!(m.value() >= 0.85, "claim DICE ±5 of {class}: {} over {}", m.value(), m.n);
     }
 }

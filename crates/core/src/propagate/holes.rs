@@ -5,7 +5,11 @@
 //! 1. Inside an extent a hole is first filled by the nearest plane. A filled component (4-connected
 //!    pixels of one plane without depth) whose border is mostly depth in front of the plane lies
 //!    inside an occluder (a car's glass, a gap in a tree); of it only what is connected to the
-//!    plane's own pixels through small colour steps is kept.
+//!    plane's own pixels through small colour steps is kept. "Mostly" weighs the front against
+//!    every border pixel that shows the hole open: depth on the plane, whichever plane claimed it,
+//!    and depth behind it. A texture-less plane with almost no depth of its own (a sidewalk) is
+//!    bordered by walls standing on it and by occluders along one side only, so it is not taken
+//!    for the inside of an occluder, which encloses its hole.
 //! 2. Outside the extents, claims spread from claimed pixels into unclaimed pixels without depth
 //!    across small colour steps (not across an image edge), along the plane (its depth along the ray
 //!    within the depth limit, inside its growth bounds, not what a key frame saw as another plane),
@@ -81,7 +85,9 @@ pub(super) fn check_filled(
         seeds.clear();
         stack.push(s as u32);
         state[s] = 1;
-        let (mut on_plane, mut in_front) = (0usize, 0usize);
+        // Border pixels with depth: the plane's own on it (seeds of the colour test), others on it
+        // or behind it (the hole is open there), and in front of it.
+        let (mut on_plane, mut open, mut in_front) = (0usize, 0usize, 0usize);
         while let Some(i) = stack.pop() {
             let i = i as usize;
             comp.push(i as u32);
@@ -96,15 +102,17 @@ pub(super) fn check_filled(
                 }
                 let Some(zp) = plane_depth(p, rays, j, w) else { continue };
                 let tol = rel * z + abs;
-                if out.labels[j] == l && (z - zp).abs() <= tol {
+                if z < zp - tol {
+                    in_front += 1;
+                } else if out.labels[j] == l && z <= zp + tol {
                     on_plane += 1;
                     seeds.push(i as u32);
-                } else if z < zp - tol {
-                    in_front += 1;
+                } else {
+                    open += 1;
                 }
             }
         }
-        if !(in_front >= 4 && in_front > 2 * on_plane) {
+        if !(in_front >= 4 && in_front > 2 * (on_plane + open)) {
             continue;
         }
         // Inside an occluder: keep what the plane's own pixels reach across small colour steps.
