@@ -234,8 +234,9 @@ fn fill_gaps(cloud: &Cloud, inside: &[bool], max_gap: usize) -> Mask {
     mask
 }
 
-/// Grows a plane from `seed` = (col, row) at the depth map's resolution: a RANSAC plane of the
-/// pixels with depth around the seed, grown over connected pixels that lie on it, refitted by
+/// Grows a plane from `seed` = (col, row) at the depth map's resolution: the plane of the pixels
+/// with depth around the seed (RANSAC's from their depth, or their normals' where more of them lie
+/// on that), grown over connected pixels that lie on it, refitted by
 /// least squares and regrown (`refits` times). None when the seed has too little depth around it,
 /// the window is not planar at the seed, or the plane has fewer than `min_pixels` pixels.
 pub fn grow_from_seed(
@@ -289,10 +290,28 @@ fn grow_in(
         seed: s.seed,
         ..RansacParams::default()
     };
-    let res = ransac_plane(&pts, Tolerance::PerPoint(&tol), None, &params)?;
-    let mut plane = res.plane;
+    // Far away a window's depth is too noisy to give its plane's tilt (at 35 m a 9-pixel window
+    // spans well under a metre, with depth noise of tens of centimetres), while the map's normals
+    // still do: the normals' hypothesis competes with RANSAC's (fitted to depth alone) on the
+    // window's pixels that lie on it, normals agreeing, as growth will require.
+    let on = |p: &Plane| idx.iter().copied().filter(|&i| cloud.fits(i, p, s.normal_cos_min)).collect::<Vec<_>>();
+    let from_ransac = ransac_plane(&pts, Tolerance::PerPoint(&tol), None, &params).map(|r| {
+        let inliers = on(&r.plane);
+        (r.plane, inliers)
+    });
+    let from_normals = normal_hypothesis(cloud, &idx).map(|p| {
+        let inliers = on(&p);
+        (p, inliers)
+    });
+    let (mut plane, mut seeds) = match (from_ransac, from_normals) {
+        (Some(a), Some(b)) if b.1.len() > a.1.len() => b,
+        (Some(a), _) => a,
+        (None, b) => b?,
+    };
+    if seeds.len() < 3 {
+        return None;
+    }
     // Seeds: the window's inliers nearest the clicked pixel first.
-    let mut seeds: Vec<usize> = res.inliers.iter().map(|&k| idx[k as usize]).collect();
     let d2 = |i: usize| {
         let (r, c) = (i / w, i % w);
         (r as isize - row as isize).pow(2) + (c as isize - col as isize).pow(2)
@@ -310,6 +329,30 @@ fn grow_in(
         return None;
     }
     Some((plane, fill_gaps(cloud, &inside, s.max_gap)))
+}
+
+/// The plane of the window's pixels `idx` that their normals give: the mean normal (each turned
+/// to face the camera) through the median offset of their points. None without normals.
+fn normal_hypothesis(cloud: &Cloud, idx: &[usize]) -> Option<Plane> {
+    let mut sum = Vector3::zeros();
+    for &i in idx {
+        let n = cloud.normals[i];
+        let n = Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
+        let len = n.norm();
+        if !(len > 1e-6) {
+            continue;
+        }
+        let n = n / len;
+        sum += if n.dot(&cloud.point(i)) > 0.0 { -n } else { n };
+    }
+    let n = sum.try_normalize(1e-9)?;
+    let mut offsets: Vec<f64> = idx.iter().map(|&i| -n.dot(&cloud.point(i))).filter(|d| d.is_finite()).collect();
+    if offsets.is_empty() {
+        return None;
+    }
+    let mid = offsets.len() / 2;
+    let (_, d, _) = offsets.select_nth_unstable_by(mid, f64::total_cmp);
+    Plane::new(n, *d)
 }
 
 /// What [`grow_prompted`] made of a click and its extra clicks.

@@ -1,7 +1,7 @@
 //! Plane growing and proposals on a hand-built depth map of a road and a facade with known
 //! parameters; mask → polygon round trips.
 use nalgebra::{Vector2, Vector3};
-use planeforge_colmap::{Camera, CameraModel, DepthMap};
+use planeforge_colmap::{Camera, CameraModel, DenseMap, DepthMap, NormalMap};
 use planeforge_core::detect::{
     grow_from_seed, mask_to_polygons, mask_to_polygons_with, propose_planes, DetectSettings,
 };
@@ -91,6 +91,39 @@ fn grows_road_and_facade_from_clicks() {
         let j = iou(&mask, &label, k);
         assert!(j > 0.9, "plane {k}: IoU {j}");
     }
+}
+
+/// A wall 35 m ahead seen with a long lens (f = 500: a pixel is 7 cm there), depth noise of 1 %
+/// (35 cm, as stereo gives that far) and normals 4° off: a window around the click is too small
+/// for its depth to give the wall's tilt, its normals give it.
+#[test]
+fn grows_a_far_wall_from_its_normals() {
+    let mut rng = Pcg64::seed_from_u64(2);
+    let cam = Camera { params: vec![500.0, 500.0, 80.0, 60.0], ..camera() };
+    let wall = Plane::new(Vector3::new(0.1, 0.0, -1.0), 35.0).unwrap();
+    let (mut depth, mut normals) = (vec![0f32; W * H], vec![0f32; 3 * W * H]);
+    for r in 0..H {
+        for c in 0..W {
+            let i = r * W + c;
+            let ray = cam.unproject(&Vector2::new(c as f64 + 0.5, r as f64 + 0.5)).unwrap();
+            let z = wall.ray_depth(&ray).unwrap();
+            depth[i] = (z * (1.0 + 0.01 * gauss(&mut rng))) as f32;
+            let tilt =
+                Vector3::new(gauss(&mut rng), gauss(&mut rng), gauss(&mut rng)) * 4f64.to_radians() / 3f64.sqrt();
+            let n = (wall.n.into_inner() + tilt).normalize();
+            for (k, v) in n.iter().enumerate() {
+                normals[k * W * H + i] = *v as f32;
+            }
+        }
+    }
+    let depth = DepthMap::new(W, H, depth);
+    let normals = NormalMap(DenseMap { width: W, height: H, channels: 3, data: normals });
+    let (plane, mask) =
+        grow_from_seed(&depth, Some(&normals), &cam, (80, 60), &DetectSettings::default()).expect("the wall grows");
+    assert!(angle_deg(&plane, &wall) < 2.0, "wall normal {}° off", angle_deg(&plane, &wall));
+    let share = mask.count() as f64 / (W * H) as f64;
+    // About two-thirds of the pixels lie within the 1 % + 2 cm tolerance at this noise.
+    assert!(share > 0.6, "{share:.3} of the wall grown");
 }
 
 #[test]
