@@ -117,6 +117,8 @@ fn full_size_numbers() {
         c.near.offset()
     );
     assert_classes(&c.near);
+    let (precision, recall, _, bad) = c.near.review_calibration(0.9);
+    assert!(bad > 0 && recall >= 0.8 && precision >= 0.5, "review flag: precision {precision}, recall {recall}");
 }
 
 /// Every class at ±5 reaches 0.85 DICE over all labelled planes.

@@ -155,7 +155,8 @@ pub struct PropagateSettings {
     /// Depth-proportional part of the review threshold. Default 0.01.
     pub review_rel: f64,
     /// Review a frame when a plane of its key frames covers less than this of its predicted
-    /// visible area (claim only). Default 0.5.
+    /// visible area (claim only). Default 0.8: on the synthetic streets it flags 86 % and 94 % of
+    /// the frames with a plane below 0.9 DICE, at precision 0.83 and 0.88 (0.5 flagged 70 %).
     pub review_min_coverage: f64,
     /// How far (pixels of the map) the depth maps bleed a foreground depth over the background at
     /// a depth edge (PatchMatch windows straddling the edge take the nearer surface). Such a band
@@ -196,7 +197,7 @@ impl Default for PropagateSettings {
             class_prior_max_deg: 20.0,
             review_residual_m: 0.1,
             review_rel: 0.01,
-            review_min_coverage: 0.5,
+            review_min_coverage: 0.8,
             fatten_px: 2,
             close_radius: 3,
             photometric_rel: 0.05,
