@@ -97,19 +97,28 @@ fn from_files(st: Option<&TaskState>, lock_held: bool) -> &'static str {
     }
 }
 
-/// The task's state, Slurm's word taking over where the files cannot know.
-/// Whether a record started before the submission (None: there is no record).
-fn predates(started: Option<u64>, sub: Option<&Submission>) -> bool {
+/// Whether a record was written before the submission (None: there is no record). Where the
+/// record names the Slurm job that wrote it and the submission's job is known, the job decides:
+/// the clocks count whole seconds, and a record finished in the second of the next submission
+/// is not that submission's.
+fn predates(started: Option<u64>, written_by: Option<&str>, job: Option<&str>, sub: Option<&Submission>) -> bool {
     match (started, sub) {
-        (Some(t), Some(sub)) => t < sub.submitted,
         (None, _) => true,
+        (Some(_), Some(_)) if written_by.is_some() && job.is_some() => written_by != job,
+        (Some(t), Some(sub)) => t < sub.submitted,
         _ => false,
     }
 }
 
+/// [`predates`] for a task's record and its job in the submission.
+fn task_predates(st: Option<&TaskState>, job: Option<&JobState>, sub: Option<&Submission>) -> bool {
+    predates(st.map(|s| s.started), st.and_then(|s| s.slurm_job.as_deref()), job.map(|j| j.id.as_str()), sub)
+}
+
+/// The task's state, Slurm's word taking over where the files cannot know.
 fn combine(file: &str, st: Option<&TaskState>, job: Option<&JobState>, sub: Option<&Submission>) -> String {
     let Some(job) = job else { return file.to_string() };
-    let older = predates(st.map(|s| s.started), sub);
+    let older = task_predates(st, Some(job), sub);
     match job.state.as_str() {
         "PENDING" | "REQUEUED" | "CONFIGURING" => "pending".into(),
         "RUNNING" | "COMPLETING" => "running".into(),
@@ -197,7 +206,7 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
             log: dir.log(),
             started: st.as_ref().map(|s| state::utc(s.started)),
             seconds: st.as_ref().and_then(|s| s.finished.map(|f| f.saturating_sub(s.started))),
-            stale: sub.is_some() && st.is_some() && predates(st.as_ref().map(|s| s.started), sub.as_ref()),
+            stale: sub.is_some() && st.is_some() && task_predates(st.as_ref(), job.as_ref(), sub.as_ref()),
             slurm: job,
             last_lines: if failed { last_lines(&dir.log(), 8) } else { Vec::new() },
         });
@@ -217,7 +226,12 @@ pub fn status(manifest: &Manifest) -> Result<StatusReport> {
                 Status::Done => "done",
             },
         };
-        let older = predates(record.as_ref().map(|m| m.started), sub.as_ref());
+        let older = predates(
+            record.as_ref().map(|m| m.started),
+            record.as_ref().and_then(|m| m.slurm_job.as_deref()),
+            sub.as_ref().and_then(|s| s.merge_job.as_deref()),
+            sub.as_ref(),
+        );
         let state_word = match job.as_ref().map(|j| j.state.as_str()) {
             Some("PENDING") => {
                 format!(
@@ -260,5 +274,26 @@ mod tests {
         assert_eq!(combine("ended early", None, Some(&job("TIMEOUT")), Some(&sub)), "failed (Slurm: TIMEOUT)");
         assert_eq!(combine("not run", None, None, Some(&sub)), "not run");
         assert_eq!(combine("not run", None, Some(&job("COMPLETED")), Some(&sub)), "done (Slurm), no record");
+    }
+
+    /// A merge that finished in the same second as the next submission: its record is the
+    /// earlier job's, which the clock alone cannot tell.
+    #[test]
+    fn a_record_of_the_submissions_second_is_judged_by_its_job() {
+        let sub = Submission {
+            array_job: "5".into(),
+            merge_job: Some("6".into()),
+            tasks: 1,
+            names: vec!["a".into()],
+            submitted: 100,
+            task_script: "t".into(),
+            merge_script: None,
+        };
+        assert!(predates(Some(100), Some("2"), Some("6"), Some(&sub)));
+        assert!(!predates(Some(100), Some("6"), Some("6"), Some(&sub)));
+        // Without a job on either side, the clock decides.
+        assert!(!predates(Some(100), None, Some("6"), Some(&sub)));
+        assert!(predates(Some(99), Some("2"), None, Some(&sub)));
+        assert!(predates(None, None, None, Some(&sub)));
     }
 }
