@@ -332,7 +332,8 @@ fn grow_in(
 }
 
 /// The plane of the window's pixels `idx` that their normals give: the mean normal (each turned
-/// to face the camera) through the median offset of their points. None without normals.
+/// to face the camera) through the median offset of their points. None when none of them has a
+/// normal.
 fn normal_hypothesis(cloud: &Cloud, idx: &[usize]) -> Option<Plane> {
     let mut sum = Vector3::zeros();
     for &i in idx {

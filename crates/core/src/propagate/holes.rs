@@ -8,8 +8,8 @@
 //!    plane's own pixels through small colour steps is kept. "Mostly" weighs the front against
 //!    every border pixel that shows the hole open: depth on the plane, whichever plane claimed it,
 //!    and depth behind it. A texture-less plane with almost no depth of its own (a sidewalk) is
-//!    bordered by walls standing on it and by occluders along one side only, so it is not taken
-//!    for the inside of an occluder, which encloses its hole.
+//!    bordered by its kerb and the road beyond (behind its plane) as well as by the cars and trees
+//!    in front of it, so it is not taken for the inside of an occluder, which encloses its hole.
 //! 2. Outside the extents, claims spread from claimed pixels into unclaimed pixels without depth
 //!    across small colour steps (not across an image edge), along the plane (its depth along the ray
 //!    within the depth limit, inside its growth bounds, not what a key frame saw as another plane),
