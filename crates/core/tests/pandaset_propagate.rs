@@ -186,8 +186,10 @@ fn road_and_facade_follow_the_lidar_classes() {
     eprintln!("all three key frames, mean by key distance:");
     eprintln!("| Δ | road | road (copy) | facade | facade (copy) | bottom-quarter road labelled (fill off → on) |");
     eprintln!("|---|---|---|---|---|---|");
+    let mut worst_road = f64::INFINITY;
     for d in -4..=5i64 {
         let at = |x: i64| x == d;
+        worst_road = worst_road.min(mean(&|r| r.0 .1[0], &at));
         eprintln!(
             "| {d:+} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} → {:.3} |",
             mean(&|r| r.0 .1[0], &at),
@@ -207,8 +209,10 @@ fn road_and_facade_follow_the_lidar_classes() {
         "mean over the other frames: road {road:.3} (copy {road_copy:.3}), facade {facade:.3} (copy {facade_copy:.3}); \
          bottom-quarter road labelled {bottom_off:.3} → {bottom_on:.3}; key frames' facade {key_facade:.3}"
     );
-    assert!(road >= 0.85, "road IoU {road:.3}");
-    assert!(road >= road_copy - 0.02, "road IoU {road:.3} below the copy baseline {road_copy:.3}");
+    // Key frame 74 labels its road as one polygon over a road that is two planes (its crown):
+    // without the second piece its road falls to 0.86-0.91 and the mean at +4 and +5 below 0.93.
+    assert!(worst_road >= 0.93, "road IoU {worst_road:.3} at some key distance");
+    assert!(road >= road_copy + 0.03, "road IoU {road:.3} not clearly above the copy baseline {road_copy:.3}");
     assert!(facade >= facade_copy + 0.15, "facade IoU {facade:.3} does not clearly beat the copy {facade_copy:.3}");
     assert!(facade >= key_facade - 0.1, "facade IoU {facade:.3} falls far below its key-frame IoU {key_facade:.3}");
     assert!(

@@ -117,10 +117,15 @@ pub(super) struct Prepared<'a> {
     views: Vec<KeyView<'a>>,
     /// The plane's id and aliases.
     ids: Vec<u32>,
+    /// The candidate it answers for, and whether it is a piece of that candidate's surface rather
+    /// than its plane (see [`super::pieces`]).
+    owner: usize,
+    piece: bool,
 }
 
 /// A key frame of a candidate as seen from the target: target camera → key camera, and what the
 /// key frame saw.
+#[derive(Clone)]
 struct KeyView<'a> {
     /// The rotation as a matrix: applied to every point growth asks about.
     rotation: Matrix3<f64>,
@@ -195,12 +200,12 @@ fn prepare<'a>(
     settings: &PropagateSettings,
 ) -> Result<Vec<Prepared<'a>>> {
     let mut out = Vec::with_capacity(cands.len());
-    for c in cands {
+    for (owner, c) in cands.iter().enumerate() {
         let rec = c.record;
         let plane = rec.plane.to_cam(pose).facing_origin();
         let spans = extent::project_extent(&rec.extent, pose, &maps.camera, settings.near_m)?;
         let g = settings.grow_m;
-        out.push(Prepared {
+        let main = Prepared {
             plane,
             n: [plane.n.x as f32, plane.n.y as f32, plane.n.z as f32],
             d: plane.d as f32,
@@ -215,7 +220,32 @@ fn prepare<'a>(
                 .map(|(entry, key_pose)| KeyView::new(key_pose.compose(&pose.inverse()), entry))
                 .collect(),
             ids: std::iter::once(rec.id).chain(rec.aliases.iter().copied()).collect(),
-        });
+            owner,
+            piece: false,
+        };
+        // Pieces come after their plane, so that ties go to the plane; they claim inside its
+        // extent.
+        out.push(main);
+        let m = out.len() - 1;
+        for p in &rec.pieces {
+            let plane = p.to_cam(pose).facing_origin();
+            let base = &out[m];
+            let piece = Prepared {
+                plane,
+                n: [plane.n.x as f32, plane.n.y as f32, plane.n.z as f32],
+                d: plane.d as f32,
+                spans: base.spans.clone(),
+                o: base.o,
+                u: base.u,
+                v: base.v,
+                bounds: base.bounds,
+                views: base.views.clone(),
+                ids: base.ids.clone(),
+                owner,
+                piece: true,
+            };
+            out.push(piece);
+        }
     }
     Ok(out)
 }
@@ -652,7 +682,37 @@ pub fn claim_frame(
         reclaim_fattened(&mut out, ext, open, near_claim, &prepared[..k], maps, rays, settings, zmax);
     }
     SCRATCH.with(|c| c.set(scratch));
+    fold_pieces(&mut out, &prepared[..k]);
     Ok(out)
+}
+
+/// Gives the pixels and counts of the pieces of a surface to the candidate they answer for:
+/// until here the claims are by prepared plane, after it by candidate.
+fn fold_pieces(out: &mut Claims, prepared: &[Prepared<'_>]) {
+    if !prepared.iter().any(|p| p.piece) {
+        return;
+    }
+    let n = prepared.last().map_or(0, |p| p.owner + 1);
+    let mut to = [0u8; 256];
+    for (j, p) in prepared.iter().enumerate() {
+        to[j + 1] = (p.owner + 1) as u8;
+    }
+    for l in &mut out.labels {
+        *l = to[*l as usize];
+    }
+    let fold = |v: &mut Vec<usize>| {
+        let mut f = vec![0; n];
+        for (p, x) in prepared.iter().zip(v.iter()) {
+            f[p.owner] += x;
+        }
+        *v = f;
+    };
+    fold(&mut out.inside);
+    fold(&mut out.filled);
+    fold(&mut out.grown);
+    fold(&mut out.hole_grown);
+    fold(&mut out.visible);
+    out.planes_cam = prepared.iter().filter(|p| !p.piece).map(|p| p.plane).collect();
 }
 
 /// Undoes foreground fattening over a claimed plane by an occluder no plane claims (a tree, a car,
@@ -1196,7 +1256,12 @@ pub fn accumulate(
     let mut best_lab = vec![usize::MAX; w];
     for r in (0..h).step_by(stride) {
         let (xs, ys) = rays.row(r);
-        for (j, p) in prepared.iter().enumerate() {
+        for p in &prepared {
+            // The moments are of the candidates' planes: a piece's pixels are not on them.
+            if p.piece {
+                continue;
+            }
+            let j = p.owner;
             let first = p.spans.partition_point(|s| (s.row as usize) < r);
             for s in p.spans[first..].iter().take_while(|s| s.row as usize == r) {
                 let c0 = (s.c0 as usize).div_ceil(stride) * stride;

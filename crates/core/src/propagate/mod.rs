@@ -38,6 +38,7 @@ pub mod key_answer;
 pub mod keys;
 mod lanes;
 pub mod moments;
+pub mod pieces;
 pub mod plane_map;
 pub mod quality;
 pub mod rays;

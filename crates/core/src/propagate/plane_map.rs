@@ -38,6 +38,9 @@ pub struct PlaneRecord {
     pub class: String,
     /// World frame, metres.
     pub plane: Plane,
+    /// Further planes of the labelled surface where it is not one plane (world frame; see
+    /// [`super::pieces`]): they claim pixels under this plane's id.
+    pub pieces: Vec<Plane>,
     pub extent: Vec<ExtentPart>,
     /// Key frames that labelled it.
     pub key_frames: Vec<usize>,
@@ -206,8 +209,10 @@ impl PlaneMap {
 struct KeyPlane {
     frame: usize,
     label: LabelledPlane,
-    /// The key frame's own fit (meaningful when `fitted`).
+    /// The key frame's own fit (meaningful when `fitted`), and the pieces of the surface it leaves
+    /// (world frame).
     plane: Plane,
+    pieces: Vec<Plane>,
     fitted: bool,
     part: ExtentPart,
     moments: Moments,
@@ -331,6 +336,7 @@ fn fit_key_frame(
             frame: key.frame,
             label: lp.clone(),
             plane: Plane { n: nalgebra::Unit::new_unchecked(Vector3::z()), d: 0.0 },
+            pieces: Vec::new(),
             fitted: false,
             part: ExtentPart { key_frame: key.frame, ..ExtentPart::default() },
             moments: Moments::new(centre),
@@ -390,6 +396,19 @@ fn fit_key_frame(
         let samples = region_samples(&mask, &maps, &rays, fit_limit);
         let (plane_cam, moments, inliers) = refit::refit(&samples, &plane_cam, &world_from_cam, foot, settings);
         let plane = plane_cam.to_world(&info.cam_from_world);
+        if !classic && super::pieces::BENDS.contains(&lp.class.as_str()) {
+            kp.pieces = super::pieces::surface_pieces(&samples, &plane_cam, settings, fit.seed)
+                .iter()
+                .map(|p| p.to_world(&info.cam_from_world))
+                .collect();
+            if !kp.pieces.is_empty() {
+                msgs.push(msg(format!(
+                    "plane {}: its labelled pixels with depth lie on {} planes; the further ones claim under its id",
+                    lp.plane_id,
+                    1 + kp.pieces.len()
+                )));
+            }
+        }
         let kf = KeyFit {
             labelled: fitted.labelled,
             kept: samples.len(),
@@ -709,6 +728,7 @@ pub fn build(
             id,
             class: first.label.class.clone(),
             plane: first.plane,
+            pieces: Vec::new(),
             extent: Vec::new(),
             key_frames: Vec::new(),
             aliases: Vec::new(),
@@ -735,6 +755,7 @@ pub fn build(
             }
             if kp.reliable {
                 rec.moments.merge(&kp.moments);
+                rec.pieces.extend(&kp.pieces);
             }
             rec.extent.push(kp.part.clone());
             rec.key_frames.push(kp.frame);
@@ -770,6 +791,7 @@ pub fn build(
                     id,
                     class: class.clone(),
                     plane,
+                    pieces: Vec::new(),
                     extent: Vec::new(),
                     key_frames: Vec::new(),
                     aliases: Vec::new(),
@@ -884,6 +906,7 @@ pub fn build(
                 target.aliases.push(rec.id);
                 target.aliases.extend(rec.aliases.iter().copied());
                 target.moments.merge(&rec.moments);
+                target.pieces.extend(rec.pieces);
                 target.extent.extend(rec.extent);
                 target.key_frames.extend(rec.key_frames);
                 target.fit = sum_fits([&target.fit, &rec.fit].into_iter());
@@ -908,6 +931,7 @@ pub fn build(
             // Keep the orientation of the key-frame fit.
             p.plane = if fitted.n.dot(&p.plane.n) < 0.0 { Plane { n: -fitted.n, d: -fitted.d } } else { fitted };
         }
+        p.pieces = super::pieces::distinct(&p.plane, &p.pieces);
         p.update_frame();
     }
     // Resolve each key-frame label to the world plane it became.
