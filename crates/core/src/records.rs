@@ -81,6 +81,10 @@ pub struct Quality {
     /// plane's own pixels across small colour steps).
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub filled_by_image: std::collections::BTreeMap<u32, u64>,
+    /// Per plane id: pixels with depth behind the plane, inside its labelled extent and enclosed by
+    /// its own pixels (glass, or an opening the labels did not cut), given to the plane.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub seen_through: std::collections::BTreeMap<u32, u64>,
     /// Per plane id: where its parameters came from — "depth", "sparse points", or a class prior
     /// ("class prior: vertical", "class prior: parallel to the road") — and from which key frames.
     #[serde(default)]

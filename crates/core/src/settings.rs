@@ -450,6 +450,9 @@ pub fn key_doc(table: &str, key: &str) -> Option<&'static str> {
             "Key-frame fits of one plane id differing from the best-supported one by more than this (degrees) do not set it."
         }
         ("propagate", "fill_holes") => "Fill pixels without depth inside a plane's extent with the nearest plane.",
+        ("propagate", "see_through") => {
+            "Give a plane the pixels behind it inside its extent that its own pixels enclose (glass, uncut openings)."
+        }
         ("propagate", "fill_colour_max") => {
             "Holes in the depth are judged by the image: largest colour step (8-bit) a fill crosses; 0 = depth alone."
         }

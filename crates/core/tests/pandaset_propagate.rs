@@ -214,6 +214,9 @@ fn road_and_facade_follow_the_lidar_classes() {
     assert!(worst_road >= 0.93, "road IoU {worst_road:.3} at some key distance");
     assert!(road >= road_copy + 0.03, "road IoU {road:.3} not clearly above the copy baseline {road_copy:.3}");
     assert!(facade >= facade_copy + 0.15, "facade IoU {facade:.3} does not clearly beat the copy {facade_copy:.3}");
+    // The LiDAR's building class holds what it saw through the windows; without `see_through`
+    // the facade is 0.889.
+    assert!(facade >= 0.90, "facade IoU {facade:.3}");
     assert!(facade >= key_facade - 0.1, "facade IoU {facade:.3} falls far below its key-frame IoU {key_facade:.3}");
     assert!(
         bottom_on > bottom_off,

@@ -76,6 +76,9 @@ pub struct Claims {
     pub grown: Vec<usize>,
     /// Per candidate: of `grown`, the pixels without depth reached across small colour steps.
     pub hole_grown: Vec<usize>,
+    /// Per candidate: pixels whose depth lies behind the plane, inside its extent and enclosed by
+    /// it (see `through`); not in `inside`, so coverage stays what the depth supports.
+    pub through: Vec<usize>,
     pub visible: Vec<usize>,
     /// Per candidate: the plane in the target camera frame.
     pub planes_cam: Vec<Plane>,
@@ -98,6 +101,7 @@ impl Claims {
                 fit_source: c.record.fit_note.clone(),
                 filled: (self.filled[k] + self.hole_grown[k]) as u64,
                 filled_by_image: self.hole_grown[k] as u64,
+                seen_through: self.through[k] as u64,
             })
             .collect()
     }
@@ -522,6 +526,7 @@ pub fn claim_frame(
         filled: vec![0; k],
         grown: vec![0; k],
         hole_grown: vec![0; k],
+        through: vec![0; k],
         visible: vec![0; k],
         planes_cam: prepared.iter().take(k).map(|p| p.plane).collect(),
     };
@@ -681,6 +686,9 @@ pub fn claim_frame(
         claimed_within(&out.labels, w, h, settings.fatten_px, across, near_claim);
         reclaim_fattened(&mut out, ext, open, near_claim, &prepared[..k], maps, rays, settings, zmax);
     }
+    if settings.see_through {
+        super::through::claim_seen_through(&mut out, ext, open, &prepared[..k], maps, rays, settings, zmax, state);
+    }
     SCRATCH.with(|c| c.set(scratch));
     fold_pieces(&mut out, &prepared[..k]);
     Ok(out)
@@ -711,6 +719,7 @@ fn fold_pieces(out: &mut Claims, prepared: &[Prepared<'_>]) {
     fold(&mut out.filled);
     fold(&mut out.grown);
     fold(&mut out.hole_grown);
+    fold(&mut out.through);
     fold(&mut out.visible);
     out.planes_cam = prepared.iter().filter(|p| !p.piece).map(|p| p.plane).collect();
 }

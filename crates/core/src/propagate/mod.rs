@@ -45,6 +45,7 @@ pub mod rays;
 pub mod refit;
 pub mod run;
 pub mod source;
+mod through;
 
 pub use keys::{load_key_labels, KeyFrameLabels};
 pub use run::{propagate, FrameMessage, Report};
@@ -120,6 +121,9 @@ pub struct PropagateSettings {
     pub consensus_max_deg: f64,
     /// Fill pixels without depth inside a plane's extent with the nearest plane. Default true.
     pub fill_holes: bool,
+    /// Give a plane the pixels whose depth lies behind it inside its extent where its own pixels
+    /// enclose them (glass, openings the labels did not cut; see `through`). Default true.
+    pub see_through: bool,
     /// Pixels without depth are judged by the image: a filled hole inside an occluder keeps only
     /// what the plane reaches across colour steps up to this (largest 8-bit channel difference
     /// between neighbours), and planes grow into holes outside their extent across such steps.
@@ -186,6 +190,7 @@ impl Default for PropagateSettings {
             min_support: 0.08,
             consensus_max_deg: 5.0,
             fill_holes: true,
+            see_through: true,
             fill_colour_max: 12.0,
             fill_run_px: 16,
             grow: true,

@@ -26,6 +26,8 @@ pub struct Answer {
     pub filled: u64,
     /// Of `filled`, the pixels the image decided (see `holes`).
     pub filled_by_image: u64,
+    /// Pixels whose depth lies behind the plane where the plane encloses them (see `through`).
+    pub seen_through: u64,
 }
 
 /// Where a frame's answer came from.
@@ -191,6 +193,7 @@ pub fn frame_result(
     });
     let mut coverage = BTreeMap::new();
     let (mut filled, mut by_image, mut fit_source) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
+    let mut through = BTreeMap::new();
     for (i, a) in answers.iter().enumerate() {
         if let Some(c) = a.coverage {
             coverage.insert(a.plane_id, c);
@@ -201,6 +204,9 @@ pub fn frame_result(
             }
             if a.filled_by_image > 0 {
                 by_image.insert(a.plane_id, a.filled_by_image);
+            }
+            if a.seen_through > 0 {
+                through.insert(a.plane_id, a.seen_through);
             }
             if !a.fit_source.is_empty() {
                 fit_source.insert(a.plane_id, a.fit_source.clone());
@@ -239,6 +245,7 @@ pub fn frame_result(
         filled_fraction: if w * h > 0 { filled_total as f64 / (w * h) as f64 } else { 0.0 },
         filled,
         filled_by_image: by_image,
+        seen_through: through,
         fit_source,
         key_changes: None,
     };

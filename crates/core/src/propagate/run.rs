@@ -495,6 +495,7 @@ fn key_frame_answer(
                 fit_source: rec.fit_note.clone(),
                 filled: 0,
                 filled_by_image: 0,
+                seen_through: 0,
             });
             answers.len() - 1
         });
@@ -612,6 +613,7 @@ fn classic_answer(
                 fit_source: rec.fit_note.clone(),
                 filled: 0,
                 filled_by_image: 0,
+                seen_through: 0,
             }
         })
         .collect();
