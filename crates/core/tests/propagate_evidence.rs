@@ -6,14 +6,16 @@
 //! - a facade running from 40 m to 400 m (most of its area beyond the 50 m limit) keeps its pixels
 //!   nearer than the limit in the default method, and the classic method's 60 % rule drops it;
 //! - a facade with neither depth nor points is reported in one sentence saying what to do.
+mod small_scene;
+
 use nalgebra::Vector3;
-use planeforge_core::colmap::{Camera, CameraModel, DepthMap, Pose};
+use planeforge_core::colmap::DepthMap;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
 use planeforge_core::propagate::source::SparseObservation;
 use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, Method, PropagateSettings};
-use planeforge_core::sink::{FrameResult, Sink};
-use std::sync::Mutex;
+use planeforge_core::sink::FrameResult;
+use small_scene::{pinhole, still_frames, Collect};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -53,13 +55,7 @@ impl OneFrame {
                 }
             }
         }
-        let frames = vec![FrameInfo {
-            name: "000000.png".into(),
-            stem: "000000".into(),
-            image_width: W as u32,
-            image_height: H as u32,
-            cam_from_world: Pose::identity(),
-        }];
+        let frames = still_frames(1, W, H);
         OneFrame { frames, depth, sparse }
     }
 }
@@ -80,13 +76,7 @@ impl FrameSource for OneFrame {
         &self.frames
     }
     fn load(&self, _index: usize, _second: bool) -> planeforge_core::Result<Option<FrameMaps>> {
-        let camera = Camera {
-            id: 1,
-            model: CameraModel::Pinhole,
-            width: W as u64,
-            height: H as u64,
-            params: vec![F, F, W as f64 / 2.0, H as f64 / 2.0],
-        };
+        let camera = pinhole(W, H, F);
         Ok(Some(FrameMaps {
             camera,
             depth: DepthMap::new(W, H, self.depth.clone()),
@@ -99,15 +89,6 @@ impl FrameSource for OneFrame {
     }
 }
 
-struct Collect(Mutex<Vec<FrameResult>>);
-
-impl Sink for Collect {
-    fn accept(&self, r: &FrameResult) -> planeforge_core::Result<()> {
-        self.0.lock().unwrap().push(r.clone());
-        Ok(())
-    }
-}
-
 fn key(poly: Vec<[f64; 2]>) -> Vec<KeyFrameLabels> {
     let mut file = LabelFile::new("000000.png", W as u32, H as u32);
     file.shapes.push(Shape::region("facade", 1, poly));
@@ -117,7 +98,7 @@ fn key(poly: Vec<[f64; 2]>) -> Vec<KeyFrameLabels> {
 /// Runs the key frame; returns the report and the frame's output.
 fn run(source: &OneFrame, keys: &[KeyFrameLabels], method: Method) -> (propagate::Report, Vec<FrameResult>) {
     let settings = PropagateSettings { method, ..PropagateSettings::default() };
-    let sink = Collect(Mutex::new(Vec::new()));
+    let sink = Collect::default();
     let report = propagate::propagate(source, keys, &FitSettings::default(), &settings, None, &sink, &|_| {})
         .expect("propagate");
     (report, sink.0.into_inner().unwrap())

@@ -6,13 +6,14 @@
 //! - The sidewalk's hole is bordered by the kerb face (behind its plane) as much as by the car (in
 //!   front): it is open, and the sidewalk fills it.
 //! - The window is enclosed by its car: it lies inside an occluder and stays unclaimed.
+mod small_scene;
+
 use nalgebra::Vector3;
-use planeforge_core::colmap::{Camera, CameraModel, DepthMap, Pose};
+use planeforge_core::colmap::DepthMap;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
 use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, PropagateSettings};
-use planeforge_core::sink::{FrameResult, Sink};
-use std::sync::Mutex;
+use small_scene::{pinhole, still_frames, Collect, Rect};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -52,16 +53,6 @@ fn hit(c: usize, r: usize) -> (Hit, f64) {
     (Hit::Road, z_road)
 }
 
-/// Pixel rectangles [c0, c1) × [r0, r1).
-struct Rect([usize; 4]);
-
-impl Rect {
-    fn holds(&self, c: usize, r: usize) -> bool {
-        let [c0, c1, r0, r1] = self.0;
-        (c0..c1).contains(&c) && (r0..r1).contains(&r)
-    }
-}
-
 /// A car across the kerb line, 4 m away, and its window, seen where the sidewalk is behind it.
 const CAR: Rect = Rect([400, 520, 300, 400]);
 const WINDOW: Rect = Rect([450, 510, 310, 340]);
@@ -90,23 +81,8 @@ impl FrameSource for Street {
                 };
             }
         }
-        let camera = Camera {
-            id: 1,
-            model: CameraModel::Pinhole,
-            width: W as u64,
-            height: H as u64,
-            params: vec![F, F, W as f64 / 2.0, H as f64 / 2.0],
-        };
+        let camera = pinhole(W, H, F);
         Ok(Some(FrameMaps { camera, depth: DepthMap::new(W, H, depth), normals: None, second_depth: None }))
-    }
-}
-
-struct Collect(Mutex<Vec<FrameResult>>);
-
-impl Sink for Collect {
-    fn accept(&self, r: &FrameResult) -> planeforge_core::Result<()> {
-        self.0.lock().unwrap().push(r.clone());
-        Ok(())
     }
 }
 
@@ -117,15 +93,7 @@ fn kerb_point(height: f64, z: f64) -> [f64; 2] {
 
 #[test]
 fn an_open_hole_is_filled_and_a_hole_inside_an_occluder_is_not() {
-    let frames = (0..2)
-        .map(|i| FrameInfo {
-            name: format!("00000{i}.png"),
-            stem: format!("00000{i}"),
-            image_width: W as u32,
-            image_height: H as u32,
-            cam_from_world: Pose::identity(),
-        })
-        .collect();
+    let frames = still_frames(2, W, H);
     let source = Street { frames };
     // The key frame's polygons, from 30 m to the image bottom.
     let (w, h) = (W as f64, H as f64);
@@ -136,7 +104,7 @@ fn an_open_hole_is_filled_and_a_hole_inside_an_occluder_is_not() {
     file.shapes.push(Shape::region("road", 1, road));
     file.shapes.push(Shape::region("sidewalk", 2, walk));
     let keys = vec![KeyFrameLabels { frame: 0, path: "000000.json".into(), file }];
-    let sink = Collect(Mutex::new(Vec::new()));
+    let sink = Collect::default();
     let report = propagate::propagate(
         &source,
         &keys,

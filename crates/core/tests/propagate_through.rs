@@ -5,26 +5,17 @@
 //! - The window is enclosed by the wall's own pixels: the person drew the wall over it, so it is
 //!   the wall's (`seen_through` in the record), unless `see_through` is off.
 //! - The strip past the wall's end borders the wall on one side only: it stays unclaimed.
-use planeforge_core::colmap::{Camera, CameraModel, DepthMap, Pose};
+mod small_scene;
+
+use planeforge_core::colmap::DepthMap;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
 use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, PropagateSettings};
-use planeforge_core::sink::{FrameResult, Sink};
-use std::sync::Mutex;
+use small_scene::{pinhole, still_frames, Collect, Rect};
 
 const W: usize = 640;
 const H: usize = 480;
 const F: f64 = 600.0;
-
-/// Pixel rectangles [c0, c1) × [r0, r1).
-struct Rect([usize; 4]);
-
-impl Rect {
-    fn holds(&self, c: usize, r: usize) -> bool {
-        let [c0, c1, r0, r1] = self.0;
-        (c0..c1).contains(&c) && (r0..r1).contains(&r)
-    }
-}
 
 /// The labelled wall, the window in it, and the strip where the target's wall has ended.
 const WALL: Rect = Rect([100, 540, 80, 400]);
@@ -48,43 +39,20 @@ impl FrameSource for Scene {
                 }
             }
         }
-        let camera = Camera {
-            id: 1,
-            model: CameraModel::Pinhole,
-            width: W as u64,
-            height: H as u64,
-            params: vec![F, F, W as f64 / 2.0, H as f64 / 2.0],
-        };
+        let camera = pinhole(W, H, F);
         Ok(Some(FrameMaps { camera, depth: DepthMap::new(W, H, depth), normals: None, second_depth: None }))
-    }
-}
-
-struct Collect(Mutex<Vec<FrameResult>>);
-
-impl Sink for Collect {
-    fn accept(&self, r: &FrameResult) -> planeforge_core::Result<()> {
-        self.0.lock().unwrap().push(r.clone());
-        Ok(())
     }
 }
 
 /// (window pixels claimed by the wall, strip pixels claimed, the record's `seen_through`).
 fn run(settings: &PropagateSettings) -> (usize, usize, u64) {
-    let frames = (0..2)
-        .map(|i| FrameInfo {
-            name: format!("00000{i}.png"),
-            stem: format!("00000{i}"),
-            image_width: W as u32,
-            image_height: H as u32,
-            cam_from_world: Pose::identity(),
-        })
-        .collect();
+    let frames = still_frames(2, W, H);
     let source = Scene { frames };
     let [c0, c1, r0, r1] = WALL.0.map(|v| v as f64);
     let mut file = LabelFile::new("000000.png", W as u32, H as u32);
     file.shapes.push(Shape::region("facade", 1, vec![[c0, r0], [c1, r0], [c1, r1], [c0, r1]]));
     let keys = vec![KeyFrameLabels { frame: 0, path: "000000.json".into(), file }];
-    let sink = Collect(Mutex::new(Vec::new()));
+    let sink = Collect::default();
     let report = propagate::propagate(&source, &keys, &FitSettings::default(), settings, None, &sink, &|_| {})
         .expect("propagate");
     assert!(report.plane_map.planes.iter().any(|p| p.id == 1), "wall not fitted: {:?}", report.messages);
