@@ -16,6 +16,11 @@
 //! 4. Depth edges: MVS gives a band of background pixels next to an occluder the occluder's depth.
 //!    That band is returned to the background plane, whether the occluder is another plane
 //!    ([`FATTEN_PX`]) or something no plane claims (`fatten_px`, see [`reclaim_fattened`]).
+//! 5. Pixels seen through a plane that the plane encloses are its own (`see_through`, see
+//!    `through`).
+//!
+//! A road's pieces (see [`super::pieces`]) take part in every step as planes of their own and are
+//! folded into their candidate at the end.
 //!
 //! Coverage of a plane is its claimed pixels over its predicted visible area: the pixels where it
 //! is the nearest extent along the ray and nothing seen in the depth map is in front of it.
