@@ -145,6 +145,15 @@ struct KeyView<'a> {
     pinhole: Option<[f64; 4]>,
 }
 
+impl Prepared<'_> {
+    /// Whether pixel `i` of a `w`-wide frame lies inside the extent.
+    pub(super) fn covers(&self, i: usize, w: usize) -> bool {
+        let (r, c) = ((i / w) as u32, (i % w) as u32);
+        let first = self.spans.partition_point(|s| s.row < r);
+        self.spans[first..].iter().take_while(|s| s.row == r).any(|s| s.c0 <= c && c < s.c1)
+    }
+}
+
 impl<'a> KeyView<'a> {
     fn new(key_from_target: Pose, entry: &'a KeyEntry) -> KeyView<'a> {
         let cam = &entry.camera;
@@ -297,6 +306,7 @@ struct Scratch {
     filled: Vec<u32>,
     open: Vec<u32>,
     bare: Vec<u32>,
+    hole_grown: Vec<u32>,
     state: Vec<u8>,
     rgb: Vec<u8>,
 }
@@ -549,7 +559,7 @@ pub fn claim_frame(
     let mut near = vec![f32::INFINITY; w];
     let mut near_lab = vec![0u32; w];
     let mut scratch = SCRATCH.with(Cell::take);
-    let Scratch { ext, refused, near_claim, across, filled, open, bare, state, rgb } = &mut scratch;
+    let Scratch { ext, refused, near_claim, across, filled, open, bare, hole_grown, state, rgb } = &mut scratch;
     // The nearest extent at each pixel (0 = none), for the fattening correction.
     zeroed(ext, w * h);
     // Pixels claimed without depth (hole filling), and pixels with depth left unclaimed: the
@@ -684,7 +694,10 @@ pub fn claim_frame(
         unfill_occluded(&mut out, filled, &prepared[..k], maps, rays, settings);
     }
     if settings.grow {
-        grow(&mut out, ext, open, bare, colours.as_ref(), refused, &prepared[..k], maps, rays, normals, settings, zmax);
+        hole_grown.clear();
+        let col = colours.as_ref();
+        grow(&mut out, ext, open, bare, col, refused, hole_grown, &prepared[..k], maps, rays, normals, settings, zmax);
+        holes::check_grown(&mut out, hole_grown, &prepared[..k], maps, rays, settings, state);
     }
     unfatten(&mut out, ext, open, &prepared[..k], maps, rays, settings);
     if settings.fatten_px > 0 {
@@ -1088,6 +1101,7 @@ fn grow(
     bare: &[u32],
     colours: Option<&holes::Colours<'_>>,
     refused: &mut Vec<u8>,
+    hole_grown: &mut Vec<u32>,
     prepared: &[Prepared<'_>],
     maps: &FrameMaps,
     rays: &Rays,
@@ -1216,6 +1230,7 @@ fn grow(
         out.grown[lab as usize - 1] += 1;
         if run > 0 {
             out.hole_grown[lab as usize - 1] += 1;
+            hole_grown.push(j as u32);
         }
         let (r, c) = row_col(j, w);
         let k = lab as usize - 1;

@@ -2,18 +2,25 @@
 //! scan) found nothing — texture-less walls, scan-line gaps, glass, dropouts — and the depth
 //! tests of [`super::claim`] cannot judge them.
 //!
-//! 1. Inside an extent a hole is first filled by the nearest plane. A filled component (4-connected
-//!    pixels of one plane without depth) whose border is mostly depth in front of the plane lies
-//!    inside an occluder (a car's glass, a gap in a tree); of it only what is connected to the
-//!    plane's own pixels through small colour steps is kept. "Mostly" weighs the front against
+//! 1. Inside an extent a hole is first filled by the nearest plane. Where extents overlap the
+//!    nearest is not always right (a window reveal's extent reaches over its wall, a wall's over
+//!    the next building's): a filled component (4-connected pixels of one plane without depth)
+//!    bordered more by another plane's own pixels than by its own goes to that plane where that
+//!    plane's extent covers it. A filled component whose border is mostly depth in front of the
+//!    plane lies inside an occluder (a car's glass, a gap in a tree); of it only what is connected
+//!    to the plane's own pixels through small colour steps is kept. "Mostly" weighs the front against
 //!    every border pixel that shows the hole open: depth on the plane, whichever plane claimed it,
 //!    and depth behind it. A texture-less plane with almost no depth of its own (a sidewalk) is
 //!    bordered by its kerb and the road beyond (behind its plane) as well as by the cars and trees
 //!    in front of it, so it is not taken for the inside of an occluder, which encloses its hole.
+//!    A filled component bordered mostly by holes that no plane claimed (more than three such
+//!    pixels per border pixel with depth on or behind the plane) is judged the same way: an extent
+//!    that overshoots a wall's top reaches into the sky, which has no depth to refuse it.
 //! 2. Outside the extents, claims spread from claimed pixels into unclaimed pixels without depth
 //!    across small colour steps (not across an image edge), along the plane (its depth along the ray
 //!    within the depth limit, inside its growth bounds, not what a key frame saw as another plane),
-//!    at most `fill_run_px` pixels from the nearest pixel with depth.
+//!    at most `fill_run_px` pixels from the nearest pixel with depth. A component grown so is kept
+//!    only when the plane encloses it (see [`check_grown`]).
 //!
 //! A colour step is the largest difference of the three 8-bit channels between 4-neighbours.
 use super::claim::{Claims, Prepared};
@@ -54,8 +61,13 @@ pub(super) fn plane_depth(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize) -> 
     (a < 0.0).then(|| -p.d / a)
 }
 
-/// Step 1: unclaims the filled components that lie inside an occluder (see the module). `filled`
-/// lists the pixels claimed without depth; `state` is scratch. Returns the pixels unclaimed.
+/// A filled component bordered by more than this many unclaimed pixels without depth per border
+/// pixel on its plane (or open behind it) is judged by the image (see the module).
+const UNJUDGED_MAX: usize = 3;
+
+/// Step 1: gives filled components to the plane that borders them, or unclaims those inside an
+/// occluder or open to holes (see the module). `filled` lists the pixels claimed without depth;
+/// `state` is scratch. Returns the pixels unclaimed.
 pub(super) fn check_filled(
     out: &mut Claims,
     filled: &[u32],
@@ -73,6 +85,8 @@ pub(super) fn check_filled(
     state.clear();
     state.resize(w * h, 0);
     let (mut comp, mut stack, mut seeds): (Vec<u32>, Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new(), Vec::new());
+    // Border pixels on their own plane, per other plane: (label, count).
+    let mut others: Vec<(u8, usize)> = Vec::new();
     let mut undone = 0;
     for &s in filled {
         let s = s as usize;
@@ -83,25 +97,41 @@ pub(super) fn check_filled(
         let p = &prepared[l as usize - 1];
         comp.clear();
         seeds.clear();
+        others.clear();
         stack.push(s as u32);
         state[s] = 1;
         // Border pixels with depth: the plane's own on it (seeds of the colour test), others on it
-        // or behind it (the hole is open there), and in front of it.
-        let (mut on_plane, mut open, mut in_front) = (0usize, 0usize, 0usize);
+        // or behind it (the hole is open there), and in front of it; other planes' own pixels on
+        // their planes, by plane; border pixels without depth that no plane claimed.
+        let (mut on_plane, mut open, mut in_front, mut unjudged) = (0usize, 0usize, 0usize, 0usize);
         while let Some(i) = stack.pop() {
             let i = i as usize;
             comp.push(i as u32);
             for j in neighbours(i, w, h) {
                 let z = depth[j];
                 if !(z > 0.0) {
-                    if out.labels[j] == l && state[j] == 0 {
-                        state[j] = 1;
-                        stack.push(j as u32);
+                    if out.labels[j] == l {
+                        if state[j] == 0 {
+                            state[j] = 1;
+                            stack.push(j as u32);
+                        }
+                    } else if out.labels[j] == 0 {
+                        unjudged += 1;
                     }
                     continue;
                 }
                 let Some(zp) = plane_depth(p, rays, j, w) else { continue };
                 let tol = rel * z + abs;
+                let m = out.labels[j];
+                if m != 0 && m != l {
+                    let q = &prepared[m as usize - 1];
+                    if plane_depth(q, rays, j, w).is_some_and(|zq| (z - zq).abs() <= tol) {
+                        match others.iter_mut().find(|o| o.0 == m) {
+                            Some(o) => o.1 += 1,
+                            None => others.push((m, 1)),
+                        }
+                    }
+                }
                 if z < zp - tol {
                     in_front += 1;
                 } else if out.labels[j] == l && z <= zp + tol {
@@ -112,10 +142,29 @@ pub(super) fn check_filled(
                 }
             }
         }
-        if !(in_front >= 4 && in_front > 2 * (on_plane + open)) {
+        // Bordered more by another plane's own pixels than by its own: the part inside that
+        // plane's extent is that plane's.
+        if let Some(&(m, n)) = others.iter().max_by_key(|o| o.1) {
+            if n >= 4 && n > on_plane {
+                let q = &prepared[m as usize - 1];
+                for &i in &comp {
+                    let i = i as usize;
+                    if q.covers(i, w) && plane_depth(q, rays, i, w).is_some() {
+                        out.labels[i] = m;
+                        out.inside[l as usize - 1] -= 1;
+                        out.inside[m as usize - 1] += 1;
+                    }
+                }
+                continue;
+            }
+        }
+        let occluded = in_front >= 4 && in_front > 2 * (on_plane + open);
+        let unjudged = colours.is_some() && unjudged > UNJUDGED_MAX * (on_plane + open);
+        if !(occluded || unjudged) {
             continue;
         }
-        // Inside an occluder: keep what the plane's own pixels reach across small colour steps.
+        // Inside an occluder, or mostly open to holes: keep what the plane's own pixels reach
+        // across small colour steps.
         if let Some(col) = colours {
             for &i in &seeds {
                 let i = i as usize;
@@ -196,4 +245,87 @@ pub(super) fn hole_cost(
         return None;
     }
     Some(1.0 + step as f32 / tau.max(1) as f32)
+}
+
+/// Step 2, checked: a component of pixels grown into a hole (4-connected, one plane, no depth) is
+/// kept only when the plane encloses it: its border pixels with depth on the plane outnumber the
+/// rest of its border — depth off the plane, and holes that another plane or none claimed (its
+/// own filled holes inside its extent count for neither). A scan-line gap across a road is
+/// enclosed by road; growth that ran into a tree's canopy, the sky above a wall or the next
+/// building stops `fill_run_px` in and leaves a band bordered by unclaimed holes. `grown` lists
+/// the pixels grown without depth; `state` is scratch. Returns the pixels unclaimed.
+pub(super) fn check_grown(
+    out: &mut Claims,
+    grown: &[u32],
+    prepared: &[Prepared<'_>],
+    maps: &FrameMaps,
+    rays: &Rays,
+    settings: &PropagateSettings,
+    state: &mut Vec<u8>,
+) -> usize {
+    if grown.is_empty() {
+        return 0;
+    }
+    let (w, h) = (out.width, out.height);
+    let depth = &maps.depth.0.data;
+    let (rel, abs) = (settings.depth_rel as f32, settings.depth_abs_m as f32);
+    state.clear();
+    state.resize(w * h, 0);
+    for &i in grown {
+        state[i as usize] = 1;
+    }
+    let (mut comp, mut stack) = (Vec::new(), Vec::new());
+    let mut undone = 0;
+    for &s in grown {
+        let s = s as usize;
+        if state[s] != 1 {
+            continue;
+        }
+        let l = out.labels[s];
+        let p = &prepared[l as usize - 1];
+        comp.clear();
+        stack.push(s as u32);
+        state[s] = 2;
+        let (mut on_plane, mut other) = (0usize, 0usize);
+        while let Some(i) = stack.pop() {
+            let i = i as usize;
+            comp.push(i as u32);
+            for j in neighbours(i, w, h) {
+                if state[j] == 1 && out.labels[j] == l {
+                    state[j] = 2;
+                    stack.push(j as u32);
+                    continue;
+                }
+                if state[j] == 2 && out.labels[j] == l {
+                    continue;
+                }
+                let z = depth[j];
+                if !(z > 0.0) {
+                    // Filled by this plane inside its extent: neither for nor against.
+                    if out.labels[j] != l {
+                        other += 1;
+                    }
+                    continue;
+                }
+                let on =
+                    out.labels[j] == l && plane_depth(p, rays, j, w).is_some_and(|zp| (z - zp).abs() <= rel * z + abs);
+                if on {
+                    on_plane += 1;
+                } else {
+                    other += 1;
+                }
+            }
+        }
+        if on_plane >= other {
+            continue;
+        }
+        for &i in &comp {
+            let i = i as usize;
+            out.labels[i] = 0;
+            out.grown[l as usize - 1] -= 1;
+            out.hole_grown[l as usize - 1] -= 1;
+            undone += 1;
+        }
+    }
+    undone
 }
