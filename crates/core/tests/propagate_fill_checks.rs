@@ -1,9 +1,9 @@
 //! Holes judged by what encloses them, on small exact scenes (camera at the origin looking down +z,
 //! key frame and target frame at the same pose, the key frame with depth everywhere):
 //! - A wall whose key-frame polygon overshoots its top into the sky. In the target frame the wall
-//!   is texture-less (depth only on a small patch) and the sky has no depth: the filled extent is
-//!   bordered mostly by holes no plane claimed, so the image decides, and the wall keeps its grey
-//!   pixels and not the sky's.
+//!   is texture-less (depth only on a small patch) and the sky has no depth: the filled extent
+//!   borders the wall's own pixels on the patch, so the image bounds it, and the wall keeps its
+//!   grey pixels and not the sky's.
 //! - Two walls, the left one nearer, its polygon reaching past its edge over the right one. The
 //!   right wall has a texture-less hole there: the nearer wall's extent covers part of it, but
 //!   the right wall's own pixels border it, so the hole is the right wall's.

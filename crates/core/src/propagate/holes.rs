@@ -6,16 +6,16 @@
 //!    nearest is not always right (a window reveal's extent reaches over its wall, a wall's over
 //!    the next building's): a filled component (4-connected pixels of one plane without depth)
 //!    bordered more by another plane's own pixels than by its own goes to that plane where that
-//!    plane's extent covers it. A filled component whose border is mostly depth in front of the
-//!    plane lies inside an occluder (a car's glass, a gap in a tree); of it only what is connected
-//!    to the plane's own pixels through small colour steps is kept. "Mostly" weighs the front against
-//!    every border pixel that shows the hole open: depth on the plane, whichever plane claimed it,
-//!    and depth behind it. A texture-less plane with almost no depth of its own (a sidewalk) is
-//!    bordered by its kerb and the road beyond (behind its plane) as well as by the cars and trees
-//!    in front of it, so it is not taken for the inside of an occluder, which encloses its hole.
-//!    A filled component bordered mostly by holes that no plane claimed (more than three such
-//!    pixels per border pixel with depth on or behind the plane) is judged the same way: an extent
-//!    that overshoots a wall's top reaches into the sky, which has no depth to refuse it.
+//!    plane's extent covers it. With the image, a filled component that borders its plane's own
+//!    pixels keeps only what they reach across small colour steps: an extent that overshoots a
+//!    wall's top reaches into the sky, which has no depth to refuse it, but the image does. One
+//!    that does not border them (a texture-less sidewalk with almost no depth of its own) is kept
+//!    unless it lies inside an occluder (a car's glass, a gap in a tree): its border mostly depth
+//!    in front of the plane. "Mostly" weighs the front against every border pixel that shows the
+//!    hole open: depth on the plane, whichever plane claimed it, and depth behind it. A sidewalk
+//!    is bordered by its kerb and the road beyond (behind its plane) as well as by the cars and
+//!    trees in front of it, so it is not taken for the inside of an occluder, which encloses its
+//!    hole. Without the image, only the inside of an occluder is unclaimed, border to border.
 //! 2. Outside the extents, claims spread from claimed pixels into unclaimed pixels without depth
 //!    across small colour steps (not across an image edge), along the plane (its depth along the ray
 //!    within the depth limit, inside its growth bounds, not what a key frame saw as another plane),
@@ -61,12 +61,8 @@ pub(super) fn plane_depth(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize) -> 
     (a < 0.0).then(|| -p.d / a)
 }
 
-/// A filled component bordered by more than this many unclaimed pixels without depth per border
-/// pixel on its plane (or open behind it) is judged by the image (see the module).
-const UNJUDGED_MAX: usize = 3;
-
-/// Step 1: gives filled components to the plane that borders them, or unclaims those inside an
-/// occluder or open to holes (see the module). `filled` lists the pixels claimed without depth;
+/// Step 1: gives filled components to the plane that borders them, bounds them by image edges,
+/// and unclaims those inside an occluder (see the module). `filled` lists the pixels claimed without depth;
 /// `state` is scratch. Returns the pixels unclaimed.
 pub(super) fn check_filled(
     out: &mut Claims,
@@ -102,21 +98,17 @@ pub(super) fn check_filled(
         state[s] = 1;
         // Border pixels with depth: the plane's own on it (seeds of the colour test), others on it
         // or behind it (the hole is open there), and in front of it; other planes' own pixels on
-        // their planes, by plane; border pixels without depth that no plane claimed.
-        let (mut on_plane, mut open, mut in_front, mut unjudged) = (0usize, 0usize, 0usize, 0usize);
+        // their planes, by plane.
+        let (mut on_plane, mut open, mut in_front) = (0usize, 0usize, 0usize);
         while let Some(i) = stack.pop() {
             let i = i as usize;
             comp.push(i as u32);
             for j in neighbours(i, w, h) {
                 let z = depth[j];
                 if !(z > 0.0) {
-                    if out.labels[j] == l {
-                        if state[j] == 0 {
-                            state[j] = 1;
-                            stack.push(j as u32);
-                        }
-                    } else if out.labels[j] == 0 {
-                        unjudged += 1;
+                    if out.labels[j] == l && state[j] == 0 {
+                        state[j] = 1;
+                        stack.push(j as u32);
                     }
                     continue;
                 }
@@ -159,12 +151,12 @@ pub(super) fn check_filled(
             }
         }
         let occluded = in_front >= 4 && in_front > 2 * (on_plane + open);
-        let unjudged = colours.is_some() && unjudged > UNJUDGED_MAX * (on_plane + open);
-        if !(occluded || unjudged) {
+        // With the image, a hole that touches the plane's own pixels is bounded by image edges.
+        if !(occluded || colours.is_some() && on_plane > 0) {
             continue;
         }
-        // Inside an occluder, or mostly open to holes: keep what the plane's own pixels reach
-        // across small colour steps.
+        // Keep what the plane's own pixels reach across small colour steps (nothing, inside an
+        // occluder that they do not border).
         if let Some(col) = colours {
             for &i in &seeds {
                 let i = i as usize;
