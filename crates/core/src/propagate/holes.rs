@@ -100,6 +100,9 @@ pub(super) fn check_filled(
         // or behind it (the hole is open there), and in front of it; other planes' own pixels on
         // their planes, by plane.
         let (mut on_plane, mut open, mut in_front) = (0usize, 0usize, 0usize);
+        // The largest colour step along the flood's own steps: when none exceeds the bound, the
+        // colour test below would reach the whole component from any seed that passes it.
+        let mut widest = 0u8;
         while let Some(i) = stack.pop() {
             let i = i as usize;
             comp.push(i as u32);
@@ -109,6 +112,9 @@ pub(super) fn check_filled(
                     if out.labels[j] == l && state[j] == 0 {
                         state[j] = 1;
                         stack.push(j as u32);
+                        if let Some(col) = colours {
+                            widest = widest.max(col.step(i, j));
+                        }
                     }
                     continue;
                 }
@@ -158,16 +164,19 @@ pub(super) fn check_filled(
         // Keep what the plane's own pixels reach across small colour steps (nothing, inside an
         // occluder that they do not border).
         if let Some(col) = colours {
-            for &i in &seeds {
+            // A seed passes when its on-plane neighbour looks like it.
+            let passes = |i: u32| {
                 let i = i as usize;
-                if state[i] == 2 {
+                neighbours(i, w, h).any(|j| out.labels[j] == l && depth[j] > 0.0 && col.step(i, j) <= tau)
+            };
+            if widest <= tau && seeds.iter().any(|&i| passes(i)) {
+                continue;
+            }
+            for &i in &seeds {
+                if state[i as usize] == 2 || !passes(i) {
                     continue;
                 }
-                // The seed's on-plane neighbour must look like it.
-                let close = neighbours(i, w, h).any(|j| out.labels[j] == l && depth[j] > 0.0 && col.step(i, j) <= tau);
-                if !close {
-                    continue;
-                }
+                let i = i as usize;
                 state[i] = 2;
                 stack.push(i as u32);
                 while let Some(k) = stack.pop() {
