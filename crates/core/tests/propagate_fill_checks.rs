@@ -13,13 +13,12 @@
 //!   band bordered by unclaimed holes.
 mod small_scene;
 
-use image::{Rgb, RgbImage};
-use planeforge_core::colmap::DepthMap;
+use image::Rgb;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
-use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, PropagateSettings};
+use planeforge_core::propagate::{self, KeyFrameLabels, PropagateSettings};
 use planeforge_core::sink::FrameResult;
-use small_scene::{pinhole, still_frames, Collect, Rect};
+use small_scene::{Collect, Painted, Rect};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -27,32 +26,8 @@ const F: f64 = 600.0;
 const GREY: Rgb<u8> = Rgb([120, 120, 120]);
 const SKY: Rgb<u8> = Rgb([150, 190, 240]);
 
-/// Depth and image of frame `index` at every pixel.
-type Paint = fn(usize, usize, usize) -> (f32, Rgb<u8>);
-
-struct Scene {
-    frames: Vec<FrameInfo>,
-    paint: Paint,
-}
-
-impl FrameSource for Scene {
-    fn frames(&self) -> &[FrameInfo] {
-        &self.frames
-    }
-    fn load(&self, index: usize, _second: bool) -> planeforge_core::Result<Option<FrameMaps>> {
-        let mut depth = vec![0.0f32; W * H];
-        for r in 0..H {
-            for c in 0..W {
-                depth[r * W + c] = (self.paint)(index, c, r).0;
-            }
-        }
-        let camera = pinhole(W, H, F);
-        Ok(Some(FrameMaps { camera, depth: DepthMap::new(W, H, depth), normals: None, second_depth: None }))
-    }
-    fn image(&self, index: usize) -> planeforge_core::Result<Option<RgbImage>> {
-        Ok(Some(RgbImage::from_fn(W as u32, H as u32, |c, r| (self.paint)(index, c as usize, r as usize).1)))
-    }
-}
+/// Depth and image of frame `index` at pixel (column, row).
+type Paint = (fn(usize, usize, usize) -> f32, fn(usize, usize, usize) -> Rgb<u8>);
 
 /// Propagates the key frame's `shapes` to frame 1; returns frame 1's answer and the label of
 /// plane 1 in it.
@@ -70,7 +45,7 @@ fn label_of(result: &FrameResult, id: u32) -> u8 {
 
 /// Frame 1's answer when the key frame's `shapes` are propagated; plane `fitted` must be fitted.
 fn answer(paint: Paint, shapes: Vec<Shape>, fitted: u32) -> FrameResult {
-    let source = Scene { frames: still_frames(2, W, H), paint };
+    let source = Painted { image: Some(paint.1), ..Painted::new(2, (W, H, F), paint.0) };
     let mut file = LabelFile::new("000000.png", W as u32, H as u32);
     file.shapes = shapes;
     let keys = vec![KeyFrameLabels { frame: 0, path: "000000.json".into(), file }];
@@ -104,18 +79,28 @@ const POLYGON: Rect = Rect([100, 540, 80, H]);
 /// Where the target frame has the wall's depth.
 const PATCH: Rect = Rect([300, 320, 300, 320]);
 
-fn wall(index: usize, c: usize, r: usize) -> (f32, Rgb<u8>) {
-    if r < WALL_TOP {
-        return (0.0, SKY);
+const WALL: Paint = (wall_depth, wall_image);
+
+fn wall_depth(index: usize, c: usize, r: usize) -> f32 {
+    if r >= WALL_TOP && (index == 0 || PATCH.holds(c, r)) {
+        10.0
+    } else {
+        0.0
     }
-    let z = if index == 0 || PATCH.holds(c, r) { 10.0 } else { 0.0 };
-    (z, GREY)
+}
+
+fn wall_image(_: usize, _: usize, r: usize) -> Rgb<u8> {
+    if r < WALL_TOP {
+        SKY
+    } else {
+        GREY
+    }
 }
 
 #[test]
 fn an_extent_past_a_walls_top_fills_the_wall_and_not_the_sky() {
     let [c0, c1, r0, r1] = POLYGON.0.map(|v| v as f64);
-    let (result, label) = target(wall, vec![Shape::region("facade", 1, vec![[c0, r0], [c1, r0], [c1, r1], [c0, r1]])]);
+    let (result, label) = target(WALL, vec![Shape::region("facade", 1, vec![[c0, r0], [c1, r0], [c1, r1], [c0, r1]])]);
     let (wall_share, wall_n) = claimed(&result, label, |c, r| POLYGON.holds(c, r) && r >= WALL_TOP);
     let (sky_share, sky_n) = claimed(&result, label, |c, r| POLYGON.holds(c, r) && r < WALL_TOP);
     assert!(wall_share >= 0.95, "wall without depth: {wall_share:.3} of {wall_n} pixels claimed");
@@ -130,19 +115,34 @@ const STRIP: Rect = Rect([0, 150, 270, H]);
 /// A scan-line gap across the road, outside the labelled polygon.
 const GAP: Rect = Rect([200, W, 300, 303]);
 
-fn road(index: usize, c: usize, r: usize) -> (f32, Rgb<u8>) {
-    let y = (r as f64 + 0.5 - H as f64 / 2.0) / F;
-    if y <= 0.0 {
-        return (0.0, SKY);
-    }
+const ROAD: Paint = (road_depth, road_image);
+
+/// The ray's downward slope at row `r` (≤ 0: above the horizon).
+fn slope(r: usize) -> f64 {
+    (r as f64 + 0.5 - H as f64 / 2.0) / F
+}
+
+fn road_depth(index: usize, c: usize, r: usize) -> f32 {
     let hole = index == 1 && (STRIP.holds(c, r) || GAP.holds(c, r));
-    ((if hole { 0.0 } else { CAM_HEIGHT / y }) as f32, GREY)
+    if slope(r) <= 0.0 || hole {
+        0.0
+    } else {
+        (CAM_HEIGHT / slope(r)) as f32
+    }
+}
+
+fn road_image(_: usize, _: usize, r: usize) -> Rgb<u8> {
+    if slope(r) <= 0.0 {
+        SKY
+    } else {
+        GREY
+    }
 }
 
 #[test]
 fn growth_keeps_a_gap_the_road_encloses_and_drops_a_band_it_does_not() {
     let (c0, r0, w, h) = (STRIP.0[1] as f64, ROAD_FROM as f64, W as f64, H as f64);
-    let (result, label) = target(road, vec![Shape::region("road", 1, vec![[c0, r0], [w, r0], [w, h], [c0, h]])]);
+    let (result, label) = target(ROAD, vec![Shape::region("road", 1, vec![[c0, r0], [w, r0], [w, h], [c0, h]])]);
     let (gap, gap_n) = claimed(&result, label, |c, r| GAP.holds(c, r));
     let (strip, strip_n) = claimed(&result, label, |c, r| STRIP.holds(c, r));
     assert!(gap >= 0.95, "scan-line gap: {gap:.3} of {gap_n} pixels claimed");
@@ -156,15 +156,16 @@ const LEFT_POLYGON_END: usize = 340;
 /// The right wall's texture-less hole in the target frame.
 const HOLE: Rect = Rect([310, 400, 100, 300]);
 
-fn walls(index: usize, c: usize, r: usize) -> (f32, Rgb<u8>) {
-    let z = if index == 1 && HOLE.holds(c, r) {
+const WALLS: Paint = (walls_depth, |_, _, _| GREY);
+
+fn walls_depth(index: usize, c: usize, r: usize) -> f32 {
+    if index == 1 && HOLE.holds(c, r) {
         0.0
     } else if c < EDGE {
         8.0
     } else {
         10.0
-    };
-    (z, GREY)
+    }
 }
 
 #[test]
@@ -173,7 +174,7 @@ fn a_hole_bordered_by_the_farther_wall_is_the_farther_walls() {
     let left = vec![[0.0, 0.0], [LEFT_POLYGON_END as f64, 0.0], [LEFT_POLYGON_END as f64, h], [0.0, h]];
     let right = vec![[EDGE as f64, 0.0], [w, 0.0], [w, h], [EDGE as f64, h]];
     let shapes = vec![Shape::region("facade", 1, left), Shape::region("facade", 2, right)];
-    let result = answer(walls, shapes, 2);
+    let result = answer(WALLS, shapes, 2);
     let far = label_of(&result, 2);
     let under = |c: usize, r: usize| HOLE.holds(c, r) && c < LEFT_POLYGON_END;
     let (share, n) = claimed(&result, far, under);

@@ -9,11 +9,10 @@
 mod small_scene;
 
 use nalgebra::Vector3;
-use planeforge_core::colmap::DepthMap;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
-use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, PropagateSettings};
-use small_scene::{pinhole, still_frames, Collect, Rect};
+use planeforge_core::propagate::{self, KeyFrameLabels, PropagateSettings};
+use small_scene::{Collect, Painted, Rect};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -57,32 +56,16 @@ fn hit(c: usize, r: usize) -> (Hit, f64) {
 const CAR: Rect = Rect([400, 520, 300, 400]);
 const WINDOW: Rect = Rect([450, 510, 310, 340]);
 
-struct Street {
-    frames: Vec<FrameInfo>,
-}
-
-impl FrameSource for Street {
-    fn frames(&self) -> &[FrameInfo] {
-        &self.frames
-    }
-    fn load(&self, index: usize, _second: bool) -> planeforge_core::Result<Option<FrameMaps>> {
-        let mut depth = vec![0.0f32; W * H];
-        for r in 0..H {
-            for c in 0..W {
-                let (what, z) = hit(c, r);
-                depth[r * W + c] = if index == 0 {
-                    z as f32
-                } else if WINDOW.holds(c, r) || what == Hit::Walk && !CAR.holds(c, r) {
-                    0.0
-                } else if CAR.holds(c, r) {
-                    4.0
-                } else {
-                    z as f32
-                };
-            }
-        }
-        let camera = pinhole(W, H, F);
-        Ok(Some(FrameMaps { camera, depth: DepthMap::new(W, H, depth), normals: None, second_depth: None }))
+fn depth(index: usize, c: usize, r: usize) -> f32 {
+    let (what, z) = hit(c, r);
+    if index == 0 {
+        z as f32
+    } else if WINDOW.holds(c, r) || what == Hit::Walk && !CAR.holds(c, r) {
+        0.0
+    } else if CAR.holds(c, r) {
+        4.0
+    } else {
+        z as f32
     }
 }
 
@@ -93,8 +76,7 @@ fn kerb_point(height: f64, z: f64) -> [f64; 2] {
 
 #[test]
 fn an_open_hole_is_filled_and_a_hole_inside_an_occluder_is_not() {
-    let frames = still_frames(2, W, H);
-    let source = Street { frames };
+    let source = Painted::new(2, (W, H, F), depth);
     // The key frame's polygons, from 30 m to the image bottom.
     let (w, h) = (W as f64, H as f64);
     let bottom = |height: f64| F * height / (h / 2.0);

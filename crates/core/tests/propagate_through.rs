@@ -7,11 +7,10 @@
 //! - The strip past the wall's end borders the wall on one side only: it stays unclaimed.
 mod small_scene;
 
-use planeforge_core::colmap::DepthMap;
 use planeforge_core::fit::FitSettings;
 use planeforge_core::labels::labelme::{LabelFile, Shape};
-use planeforge_core::propagate::{self, FrameInfo, FrameMaps, FrameSource, KeyFrameLabels, PropagateSettings};
-use small_scene::{pinhole, still_frames, Collect, Rect};
+use planeforge_core::propagate::{self, KeyFrameLabels, PropagateSettings};
+use small_scene::{Collect, Painted, Rect};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -22,32 +21,21 @@ const WALL: Rect = Rect([100, 540, 80, 400]);
 const WINDOW: Rect = Rect([250, 350, 150, 250]);
 const GONE: Rect = Rect([500, 540, 80, 400]);
 
-struct Scene {
-    frames: Vec<FrameInfo>,
-}
-
-impl FrameSource for Scene {
-    fn frames(&self) -> &[FrameInfo] {
-        &self.frames
-    }
-    fn load(&self, index: usize, _second: bool) -> planeforge_core::Result<Option<FrameMaps>> {
-        let mut depth = vec![30.0f32; W * H];
-        for r in 0..H {
-            for c in 0..W {
-                if WALL.holds(c, r) && (index == 0 || !GONE.holds(c, r)) {
-                    depth[r * W + c] = if index == 1 && WINDOW.holds(c, r) { 14.0 } else { 10.0 };
-                }
-            }
+fn depth(index: usize, c: usize, r: usize) -> f32 {
+    if WALL.holds(c, r) && (index == 0 || !GONE.holds(c, r)) {
+        if index == 1 && WINDOW.holds(c, r) {
+            14.0
+        } else {
+            10.0
         }
-        let camera = pinhole(W, H, F);
-        Ok(Some(FrameMaps { camera, depth: DepthMap::new(W, H, depth), normals: None, second_depth: None }))
+    } else {
+        30.0
     }
 }
 
 /// (window pixels claimed by the wall, strip pixels claimed, the record's `seen_through`).
 fn run(settings: &PropagateSettings) -> (usize, usize, u64) {
-    let frames = still_frames(2, W, H);
-    let source = Scene { frames };
+    let source = Painted::new(2, (W, H, F), depth);
     let [c0, c1, r0, r1] = WALL.0.map(|v| v as f64);
     let mut file = LabelFile::new("000000.png", W as u32, H as u32);
     file.shapes.push(Shape::region("facade", 1, vec![[c0, r0], [c1, r0], [c1, r1], [c0, r1]]));

@@ -61,9 +61,15 @@ pub(super) fn plane_depth(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize) -> 
     (a < 0.0).then(|| -p.d / a)
 }
 
+/// Whether depth `z` at pixel `i` lies on plane `p`, within `tol`.
+#[inline(always)]
+fn lies_on(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize, z: f32, tol: f32) -> bool {
+    plane_depth(p, rays, i, w).is_some_and(|zp| (z - zp).abs() <= tol)
+}
+
 /// Step 1: gives filled components to the plane that borders them, bounds them by image edges,
-/// and unclaims those inside an occluder (see the module). `filled` lists the pixels claimed without depth;
-/// `state` is scratch. Returns the pixels unclaimed.
+/// and unclaims those inside an occluder (see the module). `filled` lists the pixels claimed
+/// without depth; `state` is scratch. Returns the pixels unclaimed.
 pub(super) fn check_filled(
     out: &mut Claims,
     filled: &[u32],
@@ -122,8 +128,7 @@ pub(super) fn check_filled(
                 let tol = rel * z + abs;
                 let m = out.labels[j];
                 if m != 0 && m != l {
-                    let q = &prepared[m as usize - 1];
-                    if plane_depth(q, rays, j, w).is_some_and(|zq| (z - zq).abs() <= tol) {
+                    if lies_on(&prepared[m as usize - 1], rays, j, w, z, tol) {
                         match others.iter_mut().find(|o| o.0 == m) {
                             Some(o) => o.1 += 1,
                             None => others.push((m, 1)),
@@ -308,9 +313,7 @@ pub(super) fn check_grown(
                     }
                     continue;
                 }
-                let on =
-                    out.labels[j] == l && plane_depth(p, rays, j, w).is_some_and(|zp| (z - zp).abs() <= rel * z + abs);
-                if on {
+                if out.labels[j] == l && lies_on(p, rays, j, w, z, rel * z + abs) {
                     on_plane += 1;
                 } else {
                     other += 1;

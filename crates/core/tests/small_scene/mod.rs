@@ -1,8 +1,9 @@
 //! What the small exact scenes of the propagation tests share: a pinhole camera, still frames at
-//! the origin, pixel rectangles, and a sink that keeps the answers.
+//! the origin painted pixel by pixel, pixel rectangles, and a sink that keeps the answers.
 #![allow(dead_code)]
-use planeforge_core::colmap::{Camera, CameraModel, Pose};
-use planeforge_core::propagate::FrameInfo;
+use image::{Rgb, RgbImage};
+use planeforge_core::colmap::{Camera, CameraModel, DepthMap, Pose};
+use planeforge_core::propagate::{FrameInfo, FrameMaps, FrameSource};
 use planeforge_core::sink::{FrameResult, Sink};
 use std::sync::Mutex;
 
@@ -48,5 +49,37 @@ impl Sink for Collect {
     fn accept(&self, r: &FrameResult) -> planeforge_core::Result<()> {
         self.0.lock().unwrap().push(r.clone());
         Ok(())
+    }
+}
+
+/// Still `w`×`h` pinhole frames (focal length `f`) whose depth is painted per pixel:
+/// `depth(frame, column, row)`, 0 = none; with `image`, the frames have an image painted the same way.
+pub struct Painted {
+    pub frames: Vec<FrameInfo>,
+    pub size: (usize, usize, f64),
+    pub depth: fn(usize, usize, usize) -> f32,
+    pub image: Option<fn(usize, usize, usize) -> Rgb<u8>>,
+}
+
+impl Painted {
+    /// `n` still frames.
+    pub fn new(n: usize, size: (usize, usize, f64), depth: fn(usize, usize, usize) -> f32) -> Painted {
+        Painted { frames: still_frames(n, size.0, size.1), size, depth, image: None }
+    }
+}
+
+impl FrameSource for Painted {
+    fn frames(&self) -> &[FrameInfo] {
+        &self.frames
+    }
+    fn load(&self, index: usize, _second: bool) -> planeforge_core::Result<Option<FrameMaps>> {
+        let (w, h, f) = self.size;
+        let depth = (0..w * h).map(|i| (self.depth)(index, i % w, i / w)).collect();
+        let camera = pinhole(w, h, f);
+        Ok(Some(FrameMaps { camera, depth: DepthMap::new(w, h, depth), normals: None, second_depth: None }))
+    }
+    fn image(&self, index: usize) -> planeforge_core::Result<Option<RgbImage>> {
+        let (w, h, _) = self.size;
+        Ok(self.image.map(|paint| RgbImage::from_fn(w as u32, h as u32, |c, r| paint(index, c as usize, r as usize))))
     }
 }
