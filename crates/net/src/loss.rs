@@ -13,6 +13,15 @@
 //! The original has no valid-depth mask (a hole costs 1 for every plane). [`LossConfig::mask_invalid`]
 //! adds one: depth is averaged over valid pixels only when downsampling, and the depth term is a
 //! mean over pixels whose whole footprint has depth.
+//!
+//! [`LossConfig::assign`] (not in PlaneRecover) adds, per scale and weighted by it,
+//!   A_s = mean_{b,q}( w(q)·( min_p |p_pᵀQ(q) − 1| − log S_{p*(q)}(q) ) ),  p* = argmin_p |p_pᵀQ(q) − 1|,
+//! with w = 1 at pixels labelled planar (≥ 0.5) that have depth, 0 elsewhere, and then lets the
+//! soft depth term train the segmentation only (the planes are constants in it). Each plane is
+//! fitted to the pixels it fits best and the segmentation is taught that plane, as in k-planes
+//! clustering. The soft term alone fits every plane to the pixels in proportion to S, which early
+//! in a short run is nearly the same for every plane: all five planes then drift to one compromise
+//! and the segmentation can only ever pick one of them.
 use crate::model::{NetOutput, NUM_PLANES, SEG_CHANNELS};
 use burn::tensor::activation::softmax;
 use burn::tensor::module::avg_pool2d;
@@ -28,11 +37,13 @@ pub struct LossConfig {
     pub alpha: f64,
     /// Leave pixels without depth (0) out of the depth term (not in PlaneRecover).
     pub mask_invalid: bool,
+    /// Weight of the best-plane assignment terms (module docs); 0 = PlaneRecover's loss.
+    pub assign: f64,
 }
 
 impl Default for LossConfig {
     fn default() -> Self {
-        LossConfig { alpha: 0.1, mask_invalid: false }
+        LossConfig { alpha: 0.1, mask_invalid: false, assign: 0.0 }
     }
 }
 
@@ -53,6 +64,8 @@ pub struct LossParts {
     pub total: Tensor<1>,
     pub depth: Tensor<1>,
     pub planar: Tensor<1>,
+    /// Σ_s A_s, unweighted (zero when [`LossConfig::assign`] is 0).
+    pub assign: Tensor<1>,
 }
 
 /// Rays K⁻¹[x, y, 1] per sample at an H × W grid with integer pixel coordinates: [B, 3, H·W].
@@ -85,14 +98,15 @@ fn logsumexp(x: Tensor<4>) -> Tensor<4> {
     (x - m.clone()).exp().sum_dim(1).log() + m
 }
 
-/// The loss of one scale: (depth term, cross-entropy), both unweighted.
+/// The loss of one scale, unweighted: (depth term, cross-entropy, assignment term; the last is
+/// None when [`LossConfig::assign`] is 0).
 pub fn scale_loss(
     logits: Tensor<4>,
     planes: Tensor<3>,
     targets: &Targets,
     s: usize,
     cfg: &LossConfig,
-) -> (Tensor<1>, Tensor<1>) {
+) -> (Tensor<1>, Tensor<1>, Option<Tensor<1>>) {
     let [b, k, h, w] = logits.dims();
     assert_eq!(k, SEG_CHANNELS, "segmentation logits must have m + 1 channels");
     let device = logits.device();
@@ -111,12 +125,13 @@ pub fn scale_loss(
     debug_assert_eq!(depth.dims(), [b, 1, h, w]);
 
     // Q = D·K⁻¹[x, y, 1]; pᵀQ for every plane: [B, m, H·W].
-    let q = rays(&targets.intrinsics, factor as f32, h, w, &device) * depth.reshape([b, 1, h * w]);
+    let q = rays(&targets.intrinsics, factor as f32, h, w, &device) * depth.clone().reshape([b, 1, h * w]);
     let pq = planes.matmul(q).reshape([b, m, h, w]);
     let resid = (pq - 1.0).abs();
 
     let prob = softmax(logits.clone(), 1);
-    let per_pixel = (prob.narrow(1, 0, m) * resid).sum_dim(1);
+    let soft_resid = if cfg.assign > 0.0 { resid.clone().detach() } else { resid.clone() };
+    let per_pixel = (prob.narrow(1, 0, m) * soft_resid).sum_dim(1);
     let depth_term = match weight {
         None => per_pixel.mean(),
         Some(wt) => {
@@ -127,17 +142,33 @@ pub fn scale_loss(
 
     let lse = logsumexp(logits.clone());
     let log_plane = logsumexp(logits.clone().narrow(1, 0, m)) - lse.clone();
-    let log_non = logits.narrow(1, m, 1) - lse;
+    let log_non = logits.clone().narrow(1, m, 1) - lse.clone();
+    let assign = (cfg.assign > 0.0).then(|| {
+        let fit = label.clone().greater_equal_elem(0.5).float() * depth.clone().greater_elem(0.0).float();
+        // min_dim's gradient reaches the best plane only.
+        let best = resid.clone().min_dim(1);
+        let is_best = resid.detach().lower_equal(best.clone().detach()).float();
+        let log_s = logits.narrow(1, 0, m) - lse;
+        let ce_best = (is_best * log_s).sum_dim(1).neg();
+        ((best + ce_best) * fit).mean()
+    });
     let ce = (label.clone().neg() * log_plane - (label.neg() + 1.0) * log_non).mean();
-    (depth_term, ce)
+    (depth_term, ce, assign)
 }
 
-/// Σ over the four scales of depth term + α·cross-entropy.
+/// Σ over the four scales of depth term + α·cross-entropy (+ assign·assignment term).
 pub fn plane_loss(out: &NetOutput, targets: &Targets, cfg: &LossConfig) -> LossParts {
     let mut depth: Option<Tensor<1>> = None;
     let mut planar: Option<Tensor<1>> = None;
+    let mut assign: Option<Tensor<1>> = None;
     for (s, logits) in out.logits.iter().enumerate() {
-        let (d, c) = scale_loss(logits.clone(), out.planes.clone(), targets, s, cfg);
+        let (d, c, a) = scale_loss(logits.clone(), out.planes.clone(), targets, s, cfg);
+        if let Some(a) = a {
+            assign = Some(match assign {
+                None => a,
+                Some(acc) => acc + a,
+            });
+        }
         depth = Some(match depth {
             None => d,
             Some(acc) => acc + d,
@@ -151,6 +182,13 @@ pub fn plane_loss(out: &NetOutput, targets: &Targets, cfg: &LossConfig) -> LossP
         (Some(d), Some(p)) => (d, p),
         _ => unreachable!("NetOutput always has four scales"),
     };
-    let total = depth.clone() + planar.clone().mul_scalar(cfg.alpha);
-    LossParts { total, depth, planar }
+    let mut total = depth.clone() + planar.clone().mul_scalar(cfg.alpha);
+    let assign = match assign {
+        Some(a) => {
+            total = total + a.clone().mul_scalar(cfg.assign);
+            a
+        }
+        None => depth.zeros_like(),
+    };
+    LossParts { total, depth, planar, assign }
 }

@@ -35,6 +35,9 @@ pub struct RunInfo {
     pub width: usize,
     pub alpha: f64,
     pub mask_invalid: bool,
+    /// Weight of the loss's best-plane assignment terms (runs written before it was a setting: 0).
+    #[serde(default)]
+    pub assign: f64,
     /// Optimiser steps done when the checkpoint was written.
     pub step: u64,
     pub seed: u64,
@@ -52,7 +55,7 @@ impl RunInfo {
         NetConfig::new(self.width_factor).with_plane_scale(self.plane_scale)
     }
     pub fn loss(&self) -> LossConfig {
-        LossConfig { alpha: self.alpha, mask_invalid: self.mask_invalid }
+        LossConfig { alpha: self.alpha, mask_invalid: self.mask_invalid, assign: self.assign }
     }
 }
 

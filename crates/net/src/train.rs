@@ -169,6 +169,7 @@ pub fn train(
         width: export.width,
         alpha: opts.loss.alpha,
         mask_invalid: opts.loss.mask_invalid,
+        assign: opts.loss.assign,
         step: 0,
         seed: opts.seed,
         data: Some(export.root.clone()),

@@ -90,13 +90,14 @@ fn reference(
     h: usize,
     w: usize,
     mask: bool,
+    assign: f64,
 ) -> f64 {
     let mut total = 0.0;
     for (s, lg) in logits.iter().enumerate() {
         let f = 1usize << s;
         let (hs, ws) = (h / f, w / f);
         let (fx, fy, cx, cy) = (k[0] / f as f64, k[1] / f as f64, k[2] / f as f64, k[3] / f as f64);
-        let (mut dsum, mut dcount, mut ce) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut dsum, mut dcount, mut ce, mut asum) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for y in 0..hs {
             for x in 0..ws {
                 let (mut dm, mut lm, mut valid) = (0.0, 0.0, 0.0);
@@ -123,9 +124,16 @@ fn reference(
                 let l: Vec<f64> = (0..6).map(|c| lg[(c * hs + y) * ws + x]).collect();
                 let z: f64 = l.iter().map(|v| v.exp()).sum();
                 let mut term = 0.0;
+                let (mut best, mut best_r) = (0, f64::INFINITY);
                 for (p, pl) in planes.iter().enumerate() {
                     let pq = pl[0] * q[0] + pl[1] * q[1] + pl[2] * q[2];
                     term += l[p].exp() / z * (pq - 1.0).abs();
+                    if (pq - 1.0).abs() < best_r {
+                        (best, best_r) = (p, (pq - 1.0).abs());
+                    }
+                }
+                if lm >= 0.5 && dm > 0.0 {
+                    asum += best_r - (l[best].exp() / z).ln();
                 }
                 if !mask || full {
                     dsum += term;
@@ -137,7 +145,7 @@ fn reference(
             }
         }
         let depth_term = if mask { dsum / dcount.max(1.0) } else { dsum / (hs * ws) as f64 };
-        total += depth_term + 0.1 * ce / (hs * ws) as f64;
+        total += depth_term + 0.1 * ce / (hs * ws) as f64 + assign * asum / (hs * ws) as f64;
     }
     total
 }
@@ -170,8 +178,44 @@ fn matches_a_per_pixel_reference_with_and_without_the_mask() {
         intrinsics: vec![k.map(|v| v as f32)],
     };
     for mask in [false, true] {
-        let expect = reference(&logits, &planes, &depth, &label, k, h, w, mask);
-        let (got, _, _) = value(&out, &targets, LossConfig { alpha: 0.1, mask_invalid: mask });
-        assert!((got - expect).abs() < 1e-4 * expect.abs().max(1.0), "mask {mask}: {got} vs {expect}");
+        for assign in [0.0, 0.7] {
+            let expect = reference(&logits, &planes, &depth, &label, k, h, w, mask, assign);
+            let (got, _, _) = value(&out, &targets, LossConfig { alpha: 0.1, mask_invalid: mask, assign });
+            assert!(
+                (got - expect).abs() < 1e-4 * expect.abs().max(1.0),
+                "mask {mask} assign {assign}: {got} vs {expect}"
+            );
+        }
     }
+}
+
+/// Gradient of the total loss with respect to the five planes.
+fn plane_gradients(planes: [[f32; 3]; 5], cfg: LossConfig) -> Vec<f32> {
+    let d = Device::flex().autodiff();
+    let (h, w) = (16, 16);
+    let plain = constant_output(1, h, w, [0.5, 0.4, 0.3, 0.2, 0.1, 0.0], planes, &d);
+    let planes = plain.planes.require_grad();
+    let out = NetOutput { planes: planes.clone(), logits: plain.logits };
+    let targets = Targets {
+        depth: t4(vec![5.0; h * w], [1, 1, h, w], &d),
+        label: t4(vec![1.0; h * w], [1, 1, h, w], &d),
+        intrinsics: vec![[13.0, 17.0, 7.0, 9.0]],
+    };
+    let grads = plane_loss(&out, &targets, &cfg).total.backward();
+    let g = planes.grad(&grads).expect("the planes take part in the loss");
+    g.into_data().as_slice::<f32>().expect("f32").to_vec()
+}
+
+#[test]
+fn with_assignment_only_the_best_fitting_plane_is_fitted() {
+    // Depth 5 m everywhere: plane 0 (6 m) fits every pixel best, the others (10, 20, 25, 50 m)
+    // worse. PlaneRecover's soft term pulls every plane towards the pixels in proportion to S, so
+    // all five move; with the assignment terms the soft term trains the segmentation only and
+    // the planes are fitted by the pixels they fit best: plane 0 moves, the others do not.
+    let planes = [[0.0, 0.0, 1.0 / 6.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.05], [0.0, 0.0, 0.04], [0.0, 0.0, 0.02]];
+    let soft = plane_gradients(planes, LossConfig::default());
+    assert!(soft.chunks(3).all(|p| p[2].abs() > 1e-3), "{soft:?}");
+    let assigned = plane_gradients(planes, LossConfig { assign: 1.0, ..LossConfig::default() });
+    assert!(assigned[2].abs() > 1e-3, "{assigned:?}");
+    assert!(assigned[3..].iter().all(|g| *g == 0.0), "{assigned:?}");
 }

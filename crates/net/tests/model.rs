@@ -68,7 +68,7 @@ fn gradients_are_finite_for_every_parameter() {
     let targets = Targets { depth, label, intrinsics: vec![[40.0, 40.0, 32.0, 32.0]; b] };
     for mask_invalid in [false, true] {
         let out = net.forward(image.clone());
-        let loss = plane_loss(&out, &targets, &LossConfig { alpha: 0.1, mask_invalid }).total;
+        let loss = plane_loss(&out, &targets, &LossConfig { alpha: 0.1, mask_invalid, assign: 0.0 }).total;
         let value: f32 = loss.clone().into_scalar();
         assert!(value.is_finite() && value > 0.0);
         let grads = loss.backward();

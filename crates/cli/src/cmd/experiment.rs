@@ -71,6 +71,10 @@ pub struct RetrainArgs {
     /// Scale of the plane head's output [PlaneRecover: 0.01].
     #[arg(long, value_name = "S")]
     pub plane_scale: Option<f64>,
+    /// Weight of the loss's best-plane assignment terms in both trainings (`train --assign`)
+    /// [default: 1; 0 = PlaneRecover's loss].
+    #[arg(long, value_name = "W")]
+    pub assign: Option<f64>,
     /// Learning-rate schedule of both trainings: constant (PlaneRecover) or cosine (half a cosine
     /// down to 5 % of the rate at the last step).
     #[arg(long, value_name = "NAME", value_parser = ["constant", "cosine"])]
@@ -145,6 +149,7 @@ fn run_retrain(a: &RetrainArgs) -> anyhow::Result<()> {
         mask_invalid: a.mask_invalid,
         plane_prior: !a.no_plane_prior,
         plane_scale: a.plane_scale,
+        assign: a.assign,
         schedule: a.lr_schedule.as_deref().map(|s| match s {
             "cosine" => Schedule::Cosine { warmup: 0, final_fraction: 0.05 },
             _ => Schedule::Constant,

@@ -49,6 +49,11 @@ pub struct Args {
     /// Leave pixels without depth out of the depth term (PlaneRecover has no such mask).
     #[arg(long)]
     pub mask_invalid: bool,
+    /// Weight of the best-plane assignment terms (not in PlaneRecover: 0): each plane is fitted to
+    /// the planar pixels it fits best and the segmentation is taught that plane, which keeps a
+    /// short run from collapsing onto one plane.
+    #[arg(long, default_value_t = 0.0, value_name = "W")]
+    pub assign: f64,
     /// Start a fresh network from axis-aligned street planes (ground, walls, above, ahead)
     /// instead of PlaneRecover's zero-bias plane head; helps short runs use more than one plane.
     #[arg(long)]
@@ -156,7 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         batch: args.batch,
         lr: args.lr,
         net,
-        loss: LossConfig { alpha: args.alpha, mask_invalid: args.mask_invalid },
+        loss: LossConfig { alpha: args.alpha, mask_invalid: args.mask_invalid, assign: args.assign },
         augment: (!args.no_augment).then_some(Augment { flip: args.flip, ..Augment::default() }),
         schedule: match args.lr_schedule.as_str() {
             "cosine" => Schedule::Cosine { warmup: 0, final_fraction: 0.05 },

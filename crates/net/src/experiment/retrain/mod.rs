@@ -265,12 +265,15 @@ fn run_seed(
     if plan.flip {
         before_key["flip"] = serde_json::json!(true);
     }
+    if plan.assign != 0.0 {
+        before_key["assign"] = serde_json::json!(plan.assign);
+    }
     if plan.plane_prior {
         before_key["plane_prior"] = serde_json::json!(STREET_PRIOR);
     }
     let mut after_key = serde_json::json!({"init": before_key, "data": export_b_key, "steps": plan.finetune_steps,
         "lr": plan.finetune_lr, "mask_invalid": plan.mask_invalid});
-    for k in ["schedule", "flip"] {
+    for k in ["schedule", "flip", "assign"] {
         if let Some(v) = before_key.get(k) {
             after_key[k] = v.clone();
         }

@@ -32,6 +32,8 @@ pub struct RetrainOptions {
     pub plane_prior: bool,
     /// Scale of the plane head's output (PlaneRecover: 0.01).
     pub plane_scale: Option<f64>,
+    /// Weight of the loss's best-plane assignment terms (`LossConfig::assign`).
+    pub assign: Option<f64>,
     /// Learning-rate schedule of both trainings.
     pub schedule: Option<Schedule>,
     /// Mirror half of the training batches left to right.
@@ -57,6 +59,7 @@ impl Default for RetrainOptions {
             mask_invalid: false,
             plane_prior: true,
             plane_scale: None,
+            assign: None,
             schedule: None,
             flip: None,
             fresh: false,
@@ -85,6 +88,7 @@ pub struct Plan {
     pub mask_invalid: bool,
     pub plane_prior: bool,
     pub plane_scale: f64,
+    pub assign: f64,
     pub schedule: Schedule,
     pub flip: bool,
 }
@@ -110,6 +114,8 @@ impl Plan {
                 mask_invalid: o.mask_invalid,
                 plane_prior: o.plane_prior,
                 plane_scale: PLANE_SCALE,
+                // Not in PlaneRecover: without it both sizes' runs collapse onto one or two planes.
+                assign: 1.0,
                 schedule: Schedule::Constant,
                 flip: false,
             }
@@ -135,12 +141,17 @@ impl Plan {
                 mask_invalid: o.mask_invalid,
                 plane_prior: o.plane_prior,
                 plane_scale: PLANE_SCALE,
+                // Not in PlaneRecover: without it both sizes' runs collapse onto one or two planes.
+                assign: 1.0,
                 schedule: Schedule::Constant,
                 flip: false,
             }
         };
         if let Some(v) = o.plane_scale {
             p.plane_scale = v;
+        }
+        if let Some(v) = o.assign {
+            p.assign = v.max(0.0);
         }
         if let Some(v) = o.schedule {
             p.schedule = v;

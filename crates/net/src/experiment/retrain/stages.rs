@@ -174,7 +174,7 @@ pub fn train_run(
         lr: t.lr,
         schedule: plan.schedule,
         net: NetConfig::new(plan.width_factor).with_plane_scale(plan.plane_scale),
-        loss: LossConfig { mask_invalid: t.mask_invalid, ..LossConfig::default() },
+        loss: LossConfig { mask_invalid: t.mask_invalid, assign: plan.assign, ..LossConfig::default() },
         augment: Some(Augment { flip: plan.flip, ..Augment::default() }),
         seed: t.seed,
         checkpoint_every: 250,
