@@ -7,6 +7,10 @@
 //! - Two walls, the left one nearer, its polygon reaching past its edge over the right one. The
 //!   right wall has a texture-less hole there: the nearer wall's extent covers part of it, but
 //!   the right wall's own pixels border it, so the hole is the right wall's.
+//! - The same two walls, the farther one lower with sky above it, and both polygons reaching into
+//!   the sky. The hole in the farther wall now opens into the sky: the part of it that goes to the
+//!   farther wall, and the part that stays with the nearer one, are both bounded by the image, so
+//!   neither wall takes the sky.
 //! - A road labelled near the camera, grown outward in the target frame. A scan-line gap across the
 //!   road is enclosed by road and is claimed; a texture-less strip beside the road with no depth,
 //!   as grey as the road, is not: growth into it stops `fill_run_px` from the road and leaves a
@@ -179,4 +183,48 @@ fn a_hole_bordered_by_the_farther_wall_is_the_farther_walls() {
     let under = |c: usize, r: usize| HOLE.holds(c, r) && c < LEFT_POLYGON_END;
     let (share, n) = claimed(&result, far, under);
     assert!(share >= 0.95, "hole under the nearer wall's extent: {share:.3} of {n} pixels given the farther wall");
+}
+
+/// The farther wall's top: sky above it, right of `EDGE`.
+const LOW_TOP: usize = 100;
+/// The farther wall's polygon reaches this many rows above its top.
+const OVERSHOOT: usize = 20;
+
+const LOW_WALLS: Paint = (low_walls_depth, low_walls_image);
+
+fn sky_right(c: usize, r: usize) -> bool {
+    c >= EDGE && r < LOW_TOP
+}
+
+fn low_walls_depth(index: usize, c: usize, r: usize) -> f32 {
+    if sky_right(c, r) {
+        0.0
+    } else {
+        walls_depth(index, c, r)
+    }
+}
+
+fn low_walls_image(_: usize, c: usize, r: usize) -> Rgb<u8> {
+    if sky_right(c, r) {
+        SKY
+    } else {
+        GREY
+    }
+}
+
+#[test]
+fn a_hole_given_to_the_farther_wall_does_not_take_the_sky() {
+    let (h, w) = (H as f64, W as f64);
+    let top = (LOW_TOP - OVERSHOOT) as f64;
+    let left = vec![[0.0, 0.0], [LEFT_POLYGON_END as f64, 0.0], [LEFT_POLYGON_END as f64, h], [0.0, h]];
+    let right = vec![[EDGE as f64, top], [w, top], [w, h], [EDGE as f64, h]];
+    let shapes = vec![Shape::region("facade", 1, left), Shape::region("facade", 2, right)];
+    let result = answer(LOW_WALLS, shapes, 2);
+    let far = label_of(&result, 2);
+    let under = |c: usize, r: usize| HOLE.holds(c, r) && c < LEFT_POLYGON_END;
+    let (share, n) = claimed(&result, far, under);
+    assert!(share >= 0.95, "hole under the nearer wall's extent: {share:.3} of {n} pixels given the farther wall");
+    let in_polygons = |c: usize, r: usize| sky_right(c, r) && (c < LEFT_POLYGON_END || r + OVERSHOOT >= LOW_TOP);
+    let (sky, sky_n) = claimed(&result, 0, in_polygons);
+    assert!(sky >= 0.99, "sky inside the polygons: {:.3} of {sky_n} pixels claimed", 1.0 - sky);
 }

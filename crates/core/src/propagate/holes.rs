@@ -6,7 +6,8 @@
 //!    nearest is not always right (a window reveal's extent reaches over its wall, a wall's over
 //!    the next building's): a filled component (4-connected pixels of one plane without depth)
 //!    bordered more by another plane's own pixels than by its own goes to that plane where that
-//!    plane's extent covers it. With the image, a filled component that borders its plane's own
+//!    plane's extent covers it (with the image, only as far as that plane's own pixels reach
+//!    across small colour steps). With the image, a filled component that borders its plane's own
 //!    pixels keeps only what they reach across small colour steps: an extent that overshoots a
 //!    wall's top reaches into the sky, which has no depth to refuse it, but the image does. One
 //!    that does not border them (a texture-less sidewalk with almost no depth of its own) is kept
@@ -101,7 +102,7 @@ pub(super) fn check_filled(
         seeds.clear();
         others.clear();
         stack.push(s as u32);
-        state[s] = 1;
+        state[s] = IN_COMPONENT;
         // Border pixels with depth: the plane's own on it (seeds of the colour test), others on it
         // or behind it (the hole is open there), and in front of it; other planes' own pixels on
         // their planes, by plane.
@@ -116,7 +117,7 @@ pub(super) fn check_filled(
                 let z = depth[j];
                 if !(z > 0.0) {
                     if out.labels[j] == l && state[j] == 0 {
-                        state[j] = 1;
+                        state[j] = IN_COMPONENT;
                         stack.push(j as u32);
                         if let Some(col) = colours {
                             widest = widest.max(col.step(i, j));
@@ -146,16 +147,28 @@ pub(super) fn check_filled(
             }
         }
         // Bordered more by another plane's own pixels than by its own: the part inside that
-        // plane's extent is that plane's.
+        // plane's extent is that plane's. With the image, each part keeps only what its plane's
+        // own pixels reach across small colour steps, as for a hole of its own (the extents of
+        // both may reach into the sky).
         if let Some(&(m, n)) = others.iter().max_by_key(|o| o.1) {
             if n >= 4 && n > on_plane {
                 let q = &prepared[m as usize - 1];
+                let mut moved = false;
                 for &i in &comp {
                     let i = i as usize;
                     if q.covers(i, w) && plane_depth(q, rays, i, w).is_some() {
                         out.labels[i] = m;
                         out.inside[l as usize - 1] -= 1;
                         out.inside[m as usize - 1] += 1;
+                        state[i] = MOVED;
+                        moved = true;
+                    }
+                }
+                if let (Some(col), true) = (colours, moved) {
+                    undone += keep_reached(out, &comp, m, MOVED, depth, col, tau, &mut stack, state);
+                    // What stays bordering the plane's own pixels is bounded by the image as below.
+                    if on_plane > 0 {
+                        undone += keep_reached(out, &comp, l, IN_COMPONENT, depth, col, tau, &mut stack, state);
                     }
                 }
                 continue;
@@ -178,17 +191,18 @@ pub(super) fn check_filled(
                 continue;
             }
             for &i in &seeds {
-                if state[i as usize] == 2 || !passes(i) {
+                if state[i as usize] == KEPT || !passes(i) {
                     continue;
                 }
                 let i = i as usize;
-                state[i] = 2;
+                state[i] = KEPT;
                 stack.push(i as u32);
                 while let Some(k) = stack.pop() {
                     let k = k as usize;
                     for j in neighbours(k, w, h) {
-                        if state[j] == 1 && out.labels[j] == l && !(depth[j] > 0.0) && col.step(k, j) <= tau {
-                            state[j] = 2;
+                        if state[j] == IN_COMPONENT && out.labels[j] == l && !(depth[j] > 0.0) && col.step(k, j) <= tau
+                        {
+                            state[j] = KEPT;
                             stack.push(j as u32);
                         }
                     }
@@ -197,11 +211,68 @@ pub(super) fn check_filled(
         }
         for &i in &comp {
             let i = i as usize;
-            if state[i] != 2 {
+            if state[i] != KEPT {
                 out.labels[i] = 0;
                 out.inside[l as usize - 1] -= 1;
                 undone += 1;
             }
+        }
+    }
+    undone
+}
+
+// States of a filled pixel in [`check_filled`]'s scratch (0: not looked at yet).
+/// In the component being looked at.
+const IN_COMPONENT: u8 = 1;
+/// Kept by the colour test.
+const KEPT: u8 = 2;
+/// Given to the plane that borders its component, not yet judged by the colour test.
+const MOVED: u8 = 3;
+
+/// Of the pixels of `comp` in state `open` that plane `lab` holds, keeps those that `lab`'s own
+/// pixels with depth reach across colour steps of at most `tau` and unclaims the rest; returns
+/// how many it unclaimed.
+#[allow(clippy::too_many_arguments)]
+fn keep_reached(
+    out: &mut Claims,
+    comp: &[u32],
+    lab: u8,
+    open: u8,
+    depth: &[f32],
+    col: &Colours<'_>,
+    tau: u8,
+    stack: &mut Vec<u32>,
+    state: &mut [u8],
+) -> usize {
+    let (w, h) = (out.width, out.height);
+    for &s in comp {
+        let s = s as usize;
+        let seed = state[s] == open
+            && out.labels[s] == lab
+            && neighbours(s, w, h).any(|j| out.labels[j] == lab && depth[j] > 0.0 && col.step(s, j) <= tau);
+        if !seed {
+            continue;
+        }
+        state[s] = KEPT;
+        stack.push(s as u32);
+        while let Some(k) = stack.pop() {
+            let k = k as usize;
+            for j in neighbours(k, w, h) {
+                if state[j] == open && out.labels[j] == lab && col.step(k, j) <= tau {
+                    state[j] = KEPT;
+                    stack.push(j as u32);
+                }
+            }
+        }
+    }
+    let mut undone = 0;
+    for &i in comp {
+        let i = i as usize;
+        if state[i] == open && out.labels[i] == lab {
+            state[i] = KEPT;
+            out.labels[i] = 0;
+            out.inside[lab as usize - 1] -= 1;
+            undone += 1;
         }
     }
     undone
