@@ -165,10 +165,10 @@ pub(super) fn check_filled(
                     }
                 }
                 if let (Some(col), true) = (colours, moved) {
-                    undone += keep_reached(out, &comp, m, MOVED, depth, col, tau, &mut stack, state);
+                    undone += keep_reached(out, &comp, &comp, m, MOVED, depth, col, tau, &mut stack, state);
                     // What stays bordering the plane's own pixels is bounded by the image as below.
                     if on_plane > 0 {
-                        undone += keep_reached(out, &comp, l, IN_COMPONENT, depth, col, tau, &mut stack, state);
+                        undone += keep_reached(out, &seeds, &comp, l, IN_COMPONENT, depth, col, tau, &mut stack, state);
                     }
                 }
                 continue;
@@ -181,40 +181,21 @@ pub(super) fn check_filled(
         }
         // Keep what the plane's own pixels reach across small colour steps (nothing, inside an
         // occluder that they do not border).
-        if let Some(col) = colours {
-            // A seed passes when its on-plane neighbour looks like it.
-            let passes = |i: u32| {
-                let i = i as usize;
-                neighbours(i, w, h).any(|j| out.labels[j] == l && depth[j] > 0.0 && col.step(i, j) <= tau)
-            };
-            if widest <= tau && seeds.iter().any(|&i| passes(i)) {
-                continue;
-            }
-            for &i in &seeds {
-                if state[i as usize] == KEPT || !passes(i) {
+        match colours {
+            Some(col) => {
+                if widest <= tau
+                    && seeds.iter().any(|&i| looks_like_own(&out.labels, depth, col, tau, w, h, i as usize, l))
+                {
                     continue;
                 }
-                let i = i as usize;
-                state[i] = KEPT;
-                stack.push(i as u32);
-                while let Some(k) = stack.pop() {
-                    let k = k as usize;
-                    for j in neighbours(k, w, h) {
-                        if state[j] == IN_COMPONENT && out.labels[j] == l && !(depth[j] > 0.0) && col.step(k, j) <= tau
-                        {
-                            state[j] = KEPT;
-                            stack.push(j as u32);
-                        }
-                    }
-                }
+                undone += keep_reached(out, &seeds, &comp, l, IN_COMPONENT, depth, col, tau, &mut stack, state);
             }
-        }
-        for &i in &comp {
-            let i = i as usize;
-            if state[i] != KEPT {
-                out.labels[i] = 0;
-                out.inside[l as usize - 1] -= 1;
-                undone += 1;
+            None => {
+                for &i in &comp {
+                    out.labels[i as usize] = 0;
+                }
+                out.inside[l as usize - 1] -= comp.len();
+                undone += comp.len();
             }
         }
     }
@@ -229,12 +210,29 @@ const KEPT: u8 = 2;
 /// Given to the plane that borders its component, not yet judged by the colour test.
 const MOVED: u8 = 3;
 
+/// Whether hole pixel `i` has a neighbour that is `lab`'s own pixel with depth and looks like it.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn looks_like_own(
+    labels: &[u8],
+    depth: &[f32],
+    col: &Colours<'_>,
+    tau: u8,
+    w: usize,
+    h: usize,
+    i: usize,
+    lab: u8,
+) -> bool {
+    neighbours(i, w, h).any(|j| labels[j] == lab && depth[j] > 0.0 && col.step(i, j) <= tau)
+}
+
 /// Of the pixels of `comp` in state `open` that plane `lab` holds, keeps those that `lab`'s own
-/// pixels with depth reach across colour steps of at most `tau` and unclaims the rest; returns
-/// how many it unclaimed.
+/// pixels with depth reach across colour steps of at most `tau`, starting from the pixels of
+/// `starts` that look like them, and unclaims the rest; returns how many it unclaimed.
 #[allow(clippy::too_many_arguments)]
 fn keep_reached(
     out: &mut Claims,
+    starts: &[u32],
     comp: &[u32],
     lab: u8,
     open: u8,
@@ -245,12 +243,9 @@ fn keep_reached(
     state: &mut [u8],
 ) -> usize {
     let (w, h) = (out.width, out.height);
-    for &s in comp {
+    for &s in starts {
         let s = s as usize;
-        let seed = state[s] == open
-            && out.labels[s] == lab
-            && neighbours(s, w, h).any(|j| out.labels[j] == lab && depth[j] > 0.0 && col.step(s, j) <= tau);
-        if !seed {
+        if state[s] != open || out.labels[s] != lab || !looks_like_own(&out.labels, depth, col, tau, w, h, s, lab) {
             continue;
         }
         state[s] = KEPT;
