@@ -146,11 +146,12 @@ struct KeyView<'a> {
 }
 
 impl Prepared<'_> {
-    /// Whether pixel `i` of a `w`-wide frame lies inside the extent.
-    pub(super) fn covers(&self, i: usize, w: usize) -> bool {
-        let (r, c) = ((i / w) as u32, (i % w) as u32);
+    /// The extent's spans on row `r`.
+    pub(super) fn row_spans(&self, r: usize) -> &[Span] {
+        let r = r as u32;
         let first = self.spans.partition_point(|s| s.row < r);
-        self.spans[first..].iter().take_while(|s| s.row == r).any(|s| s.c0 <= c && c < s.c1)
+        let n = self.spans[first..].partition_point(|s| s.row == r);
+        &self.spans[first..first + n]
     }
 }
 
@@ -861,7 +862,7 @@ fn reclaim_fattened(
 /// Row and column of pixel `i` in rows of `w` pixels. Pixel indices fit in 32 bits, and the
 /// 32-bit division costs a fraction of the 64-bit one in these per-pixel loops.
 #[inline(always)]
-fn row_col(i: usize, w: usize) -> (usize, usize) {
+pub(super) fn row_col(i: usize, w: usize) -> (usize, usize) {
     let (i, w) = (i as u32, w as u32);
     ((i / w) as usize, (i % w) as usize)
 }

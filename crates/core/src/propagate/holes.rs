@@ -25,6 +25,7 @@
 //!
 //! A colour step is the largest difference of the three 8-bit channels between 4-neighbours.
 use super::claim::{Claims, Prepared};
+use super::extent::Span;
 use super::rays::Rays;
 use super::source::FrameMaps;
 use super::PropagateSettings;
@@ -56,9 +57,15 @@ pub(super) fn neighbours(i: usize, w: usize, h: usize) -> impl Iterator<Item = u
 /// Plane depth along the ray of pixel `i` (None when the ray does not meet it in front).
 #[inline(always)]
 pub(super) fn plane_depth(p: &Prepared<'_>, rays: &Rays, i: usize, w: usize) -> Option<f32> {
-    let (r, c) = (i / w, i % w);
+    let (r, c) = super::claim::row_col(i, w);
     let (xs, ys) = rays.row(r);
-    let a = p.n[0] * xs[c] + p.n[1] * ys.at(c) + p.n[2];
+    ray_plane_depth(p, xs[c], ys.at(c))
+}
+
+/// Plane depth along the ray (x, y, 1), as [`plane_depth`].
+#[inline(always)]
+fn ray_plane_depth(p: &Prepared<'_>, x: f32, y: f32) -> Option<f32> {
+    let a = p.n[0] * x + p.n[1] * y + p.n[2];
     (a < 0.0).then(|| -p.d / a)
 }
 
@@ -88,6 +95,7 @@ pub(super) fn check_filled(
     state.clear();
     state.resize(w * h, 0);
     let (mut comp, mut stack, mut seeds): (Vec<u32>, Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new(), Vec::new());
+    let mut runs: Vec<(u32, u8)> = Vec::new();
     // Border pixels on their own plane, per other plane: (label, count).
     let mut others: Vec<(u8, usize)> = Vec::new();
     let mut undone = 0;
@@ -101,48 +109,92 @@ pub(super) fn check_filled(
         comp.clear();
         seeds.clear();
         others.clear();
-        stack.push(s as u32);
-        state[s] = IN_COMPONENT;
         // Border pixels with depth: the plane's own on it (seeds of the colour test), others on it
         // or behind it (the hole is open there), and in front of it; other planes' own pixels on
-        // their planes, by plane.
+        // their planes, by plane. Counted per pair of neighbours: hole pixel `i`, border pixel `j`.
         let (mut on_plane, mut open, mut in_front) = (0usize, 0usize, 0usize);
-        // The largest colour step along the flood's own steps: when none exceeds the bound, the
-        // colour test below would reach the whole component from any seed that passes it.
+        let mut border = |i: usize, j: usize, rj: usize, cj: usize| {
+            let z = depth[j];
+            if !(z > 0.0) {
+                return;
+            }
+            let (xs, ys) = rays.row(rj);
+            let (x, y) = (xs[cj], ys.at(cj));
+            let Some(zp) = ray_plane_depth(p, x, y) else { return };
+            let tol = rel * z + abs;
+            let m = out.labels[j];
+            if m != 0
+                && m != l
+                && ray_plane_depth(&prepared[m as usize - 1], x, y).is_some_and(|zq| (z - zq).abs() <= tol)
+            {
+                match others.iter_mut().find(|o| o.0 == m) {
+                    Some(o) => o.1 += 1,
+                    None => others.push((m, 1)),
+                }
+            }
+            if z < zp - tol {
+                in_front += 1;
+            } else if m == l && z <= zp + tol {
+                on_plane += 1;
+                seeds.push(i as u32);
+            } else {
+                open += 1;
+            }
+        };
+        // Not yet in the component, and of it: the plane's, without depth.
+        let joins = |state: &[u8], j: usize| state[j] == 0 && out.labels[j] == l && !(depth[j] > 0.0);
+        let step = |a: usize, b: usize| colours.map_or(0, |col| col.step(a, b));
+        // The largest colour step along the flood's own steps (a spanning tree of the component):
+        // when none exceeds the bound, the colour test below would reach the whole component from
+        // any seed that passes it.
         let mut widest = 0u8;
-        while let Some(i) = stack.pop() {
-            let i = i as usize;
-            comp.push(i as u32);
-            for j in neighbours(i, w, h) {
-                let z = depth[j];
-                if !(z > 0.0) {
-                    if out.labels[j] == l && state[j] == 0 {
-                        state[j] = IN_COMPONENT;
-                        stack.push(j as u32);
-                        if let Some(col) = colours {
-                            widest = widest.max(col.step(i, j));
-                        }
-                    }
+        // Scanline flood: a queued pixel (with the step that reached it) grows to its run along the
+        // row, and the rows above and below queue one pixel per run. It reads the maps row by row,
+        // where a flood pixel by pixel turns to another row at most steps and waits on memory.
+        runs.push((s as u32, 0));
+        while let Some((j, reach)) = runs.pop() {
+            let j = j as usize;
+            if state[j] != 0 {
+                continue;
+            }
+            widest = widest.max(reach);
+            let (r, c) = super::claim::row_col(j, w);
+            let row = r * w;
+            let (mut a, mut b) = (c, c);
+            while a > 0 && joins(state, row + a - 1) {
+                a -= 1;
+                widest = widest.max(step(row + a + 1, row + a));
+            }
+            while b + 1 < w && joins(state, row + b + 1) {
+                b += 1;
+                widest = widest.max(step(row + b - 1, row + b));
+            }
+            for x in a..=b {
+                state[row + x] = IN_COMPONENT;
+                comp.push((row + x) as u32);
+            }
+            if a > 0 {
+                border(row + a, row + a - 1, r, a - 1);
+            }
+            if b + 1 < w {
+                border(row + b, row + b + 1, r, b + 1);
+            }
+            for (rr, inside) in [(r.wrapping_sub(1), r > 0), (r + 1, r + 1 < h)] {
+                if !inside {
                     continue;
                 }
-                let Some(zp) = plane_depth(p, rays, j, w) else { continue };
-                let tol = rel * z + abs;
-                let m = out.labels[j];
-                if m != 0 && m != l {
-                    if lies_on(&prepared[m as usize - 1], rays, j, w, z, tol) {
-                        match others.iter_mut().find(|o| o.0 == m) {
-                            Some(o) => o.1 += 1,
-                            None => others.push((m, 1)),
+                let mut queued = false;
+                for x in a..=b {
+                    let (i, k) = (row + x, rr * w + x);
+                    if joins(state, k) {
+                        if !queued {
+                            runs.push((k as u32, step(i, k)));
+                            queued = true;
                         }
+                    } else {
+                        queued = false;
+                        border(i, k, rr, x);
                     }
-                }
-                if z < zp - tol {
-                    in_front += 1;
-                } else if out.labels[j] == l && z <= zp + tol {
-                    on_plane += 1;
-                    seeds.push(i as u32);
-                } else {
-                    open += 1;
                 }
             }
         }
@@ -154,9 +206,17 @@ pub(super) fn check_filled(
             if n >= 4 && n > on_plane {
                 let q = &prepared[m as usize - 1];
                 let mut moved = false;
+                // The component comes in runs of a row: the row's extent spans are looked up once.
+                let (mut last, mut spans): (usize, &[Span]) = (usize::MAX, &[]);
                 for &i in &comp {
                     let i = i as usize;
-                    if q.covers(i, w) && plane_depth(q, rays, i, w).is_some() {
+                    let (r, c) = super::claim::row_col(i, w);
+                    if r != last {
+                        (last, spans) = (r, q.row_spans(r));
+                    }
+                    let (xs, ys) = rays.row(r);
+                    let inside = spans.iter().any(|s| s.c0 as usize <= c && c < s.c1 as usize);
+                    if inside && ray_plane_depth(q, xs[c], ys.at(c)).is_some() {
                         out.labels[i] = m;
                         out.inside[l as usize - 1] -= 1;
                         out.inside[m as usize - 1] += 1;
