@@ -123,10 +123,7 @@ pub(super) fn check_filled(
             let Some(zp) = ray_plane_depth(p, x, y) else { return };
             let tol = rel * z + abs;
             let m = out.labels[j];
-            if m != 0
-                && m != l
-                && ray_plane_depth(&prepared[m as usize - 1], x, y).is_some_and(|zq| (z - zq).abs() <= tol)
-            {
+            if m != 0 && m != l && lies_on(&prepared[m as usize - 1], rays, j, w, z, tol) {
                 match others.iter_mut().find(|o| o.0 == m) {
                     Some(o) => o.1 += 1,
                     None => others.push((m, 1)),
